@@ -1,0 +1,124 @@
+# Named configurations. Every entry cites the paper table and row it reproduces.
+# Resolution: base -> override -> ablate -> preset -> --set -> validate (see
+# src/spatialactor_core/config/registry_file.py). `spatialactor registry show NAME` prints the result.
+schema: 1
+
+presets:
+  # `paper` is the entries as written (the reference sizes). `tiny` keeps every kind and shrinks it
+  # to what trains on 2 CPU cores: 4 views of 128x128, a few million trainable parameters.
+  tiny:
+    model: {width: 96, heads: 4, view_layers: 2, scene_layers: 2, ffn_mult: 2, neck_width: 48, dropout: 0.0}
+    kinds:
+      clip: {arch: tiny}
+      dino: {variant: tiny}
+      depth_resnet: {variant: tiny}
+      entangled: {variant: tiny}
+      depth_anything_v2: {variant: tiny}
+      depth_anything_v1: {variant: tiny}
+      zoedepth: {variant: tiny}
+      sgm_gate: {mid_channels: 16}
+      heatmap_se3: {grid_size: 24, mlp_hidden: 64}
+    train: {batch_size: 8, lr_reference_batch: 8, lr: 1.0e-3, warmup_steps: 50}
+
+configs:
+  spatialactor:
+    description: SpatialActor with every contribution (decoupled encoders, SGM, SPT).
+    paper: {table: tab:ablation, row: "Decouple + SGM + SPT (87.4 / 76.4)"}
+    pipeline:
+      semantic: {kind: clip, arch: RN101}
+      geometry: {kind: depth_resnet, depth: 50}
+      depth_expert: {kind: depth_anything_v2, variant: vitb}
+      fusion: {kind: sgm_gate}
+      posenc: {kind: rotary3d}
+      head: {kind: heatmap_se3}
+
+  spatialactor-no-spt:
+    paper: {table: tab:ablation, row: "Decouple + SGM (86.4 / 73.9)"}
+    base: spatialactor
+    ablate: [spt]
+
+  spatialactor-decouple-only:
+    paper: {table: tab:ablation, row: "Decouple (85.1 / 68.7)"}
+    base: spatialactor-no-spt
+    ablate: [sgm]
+
+  rvt2-baseline:
+    description: The entangled RVT-2-style baseline (RGB, depth and xyz in one encoder).
+    paper: {table: tab:ablation, row: "none (81.4 / 57.0)"}
+    base: spatialactor-decouple-only
+    ablate: [decouple]
+
+  spatialactor-dino:
+    paper: {table: tab:backbone, row: "DINO (86.5)"}
+    base: spatialactor
+    override:
+      semantic: {kind: dino, variant: vitb14}
+
+  spatialactor-clip-vit:
+    paper: {table: tab:backbone, row: "CLIP (87.4), ViT-B/16 vision tower instead of RN101"}
+    base: spatialactor
+    override:
+      semantic: {kind: clip, arch: "ViT-B/16"}
+
+  spatialactor-zoedepth:
+    description: ZoeDepth instead of Depth-Anything-V2 as the frozen depth expert.
+    paper: {table: "none (the paper cites ZoeDepth as an expert, Related Works)", row: "project ablation"}
+    base: spatialactor
+    override:
+      depth_expert: {kind: zoedepth, variant: nk}
+
+  spatialactor-single-view:
+    paper: {table: tab:view, row: "single view, front (80.0)"}
+    base: spatialactor
+    override:
+      model: {views: [front]}
+
+  # Noise table: trained and evaluated under the same point-cloud noise level.
+  rvt2-baseline-light:
+    paper: {table: tab:noise_results, row: "RVT-2, Light"}
+    base: rvt2-baseline
+    train: {noise: light}
+    eval: {noise: light}
+  rvt2-baseline-middle:
+    paper: {table: tab:noise_results, row: "RVT-2, Middle"}
+    base: rvt2-baseline
+    train: {noise: middle}
+    eval: {noise: middle}
+  rvt2-baseline-heavy:
+    paper: {table: tab:noise_results, row: "RVT-2, Heavy"}
+    base: rvt2-baseline
+    train: {noise: heavy}
+    eval: {noise: heavy}
+  spatialactor-light:
+    paper: {table: tab:noise_results, row: "SpatialActor, Light"}
+    base: spatialactor
+    train: {noise: light}
+    eval: {noise: light}
+  spatialactor-middle:
+    paper: {table: tab:noise_results, row: "SpatialActor, Middle"}
+    base: spatialactor
+    train: {noise: middle}
+    eval: {noise: middle}
+  spatialactor-heavy:
+    paper: {table: tab:noise_results, row: "SpatialActor, Heavy"}
+    base: spatialactor
+    train: {noise: heavy}
+    eval: {noise: heavy}
+
+  # Data scaling (appendix): demonstrations per task.
+  spatialactor-demos-25:
+    paper: {table: tab:data_scaling, row: "25 (69.3)"}
+    base: spatialactor
+    data: {demos_per_task: 25}
+  spatialactor-demos-50:
+    paper: {table: tab:data_scaling, row: "50 (73.0)"}
+    base: spatialactor
+    data: {demos_per_task: 50}
+  spatialactor-demos-200:
+    paper: {table: tab:data_scaling, row: "200 (80.0)"}
+    base: spatialactor
+    data: {demos_per_task: 200}
+  spatialactor-demos-500:
+    paper: {table: tab:data_scaling, row: "500 (81.3)"}
+    base: spatialactor
+    data: {demos_per_task: 500}

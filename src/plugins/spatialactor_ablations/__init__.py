@@ -1,0 +1,1 @@
+"""First-party plugin: the ablation toggles of the paper's ablation table."""

@@ -1,0 +1,249 @@
+"""The ``spatialactor`` command line: parse, build a Catalog, call the Python API, print."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import yaml
+
+from .errors import SpatialActorError
+
+__all__ = ["main"]
+
+EXIT_ERROR = 2
+
+
+def _catalog(args: argparse.Namespace) -> Any:
+    from .catalog import Catalog
+
+    cat = Catalog.discover(blocked=args.no_plugin, strict=args.strict, registry_path=args.registry)
+    for err in cat.report.failed:
+        print(f"warning: {err}", file=sys.stderr)
+    return cat
+
+
+# -- plugins -----------------------------------------------------------------------------------
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    cat = _catalog(args)
+    print("plugins:")
+    for info in cat.report.loaded:
+        print(f"  {info.name:<16} {info.distribution} {info.version}  ({info.module})")
+    for name in cat.report.blocked:
+        print(f"  {name:<16} blocked")
+    for err in cat.report.failed:
+        print(f"  FAILED: {err}")
+    print("kinds:")
+    from .config.base import SLOTS
+
+    for slot in SLOTS:
+        kinds = [f"{k} [{cat.components.entry(slot, k).plugin}]" for k in cat.components.kinds(slot)]
+        print(f"  {slot:<13} {', '.join(kinds) or '-'}")
+    print("ablation toggles:")
+    for toggle in cat.ablations:
+        print(f"  {toggle.name:<10} [{toggle.plugin}] {toggle.doc}")
+    return 0
+
+
+# -- registry ----------------------------------------------------------------------------------
+
+
+def cmd_registry_list(args: argparse.Namespace) -> int:
+    cat = _catalog(args)
+    rf = cat.registry_file
+    for name in cat.entries():
+        entry = rf.entries[name]
+        paper = entry.paper or {}
+        cite = f"{paper.get('table', '-')}: {paper.get('row', '-')}" if paper else "-"
+        base = f"base={entry.base}" if entry.base else "root"
+        toggles = f" ablate={entry.ablate}" if entry.ablate else ""
+        print(f"{name:<28} {base:<24}{toggles}  [{cite}]")
+    return 0
+
+
+def _dump(resolved: Any) -> str:
+    body = resolved.config.model_dump(mode="json")
+    header = {"name": resolved.name, "hash": resolved.hash, "preset": resolved.preset, "ablate": list(resolved.toggles)}
+    if resolved.sets:
+        header["set"] = list(resolved.sets)
+    return yaml.safe_dump({**header, "config": body}, sort_keys=False)
+
+
+def cmd_registry_show(args: argparse.Namespace) -> int:
+    cat = _catalog(args)
+    resolved = cat.resolve(args.name, preset=args.preset, sets=args.set)
+    if args.json:
+        print(json.dumps({"name": resolved.name, "hash": resolved.hash, "config": resolved.config.model_dump(mode="json")}, indent=2))
+    else:
+        print(_dump(resolved), end="")
+    return 0
+
+
+# -- ablate ------------------------------------------------------------------------------------
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out if data else {prefix[:-1]: {}}
+    return {prefix[:-1]: data}
+
+
+def config_diff(before: Any, after: Any) -> list[str]:
+    """Human-readable ``path: old -> new`` lines between two configs (slot swaps shown whole)."""
+    a, b = _flatten(before.model_dump(mode="json")), _flatten(after.model_dump(mode="json"))
+    lines = []
+    for key in sorted(set(a) | set(b)):
+        if a.get(key, "<absent>") != b.get(key, "<absent>"):
+            lines.append(f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}")
+    return lines
+
+
+def cmd_ablate(args: argparse.Namespace) -> int:
+    cat = _catalog(args)
+    if not args.disable:
+        raise SpatialActorError("ablate: give at least one --disable TOGGLE; toggles: " + ", ".join(cat.ablations.names()))
+    base = cat.resolve(args.name, preset=args.preset, sets=args.set)
+    ablated = cat.resolve(args.name, ablate=args.disable, preset=args.preset, sets=args.set)
+    same = [n for n in cat.entries() if n != args.name and _hash_or_none(cat, n, args) == ablated.hash]
+    if args.dry_run:
+        print(_dump(ablated), end="")
+        print(f"# changed against {args.name} ({base.hash} -> {ablated.hash}):")
+        for line in config_diff(base.config, ablated.config) or ["(nothing)"]:
+            print(f"#   {line}")
+        if same:
+            print(f"# identical to registry entr{'y' if len(same) == 1 else 'ies'}: {', '.join(same)}")
+        return 0
+    from .experiments import run_ablation  # training and evaluation
+
+    return run_ablation(cat, base, ablated, args)
+
+
+def _hash_or_none(cat: Any, name: str, args: argparse.Namespace) -> str | None:
+    try:
+        return cat.resolve(name, preset=args.preset, sets=args.set).hash
+    except SpatialActorError:
+        return None
+
+
+# -- fields ------------------------------------------------------------------------------------
+
+
+def cmd_fields(args: argparse.Namespace) -> int:
+    from .config.experiment import DataConfig, EvalConfig, TrainConfig
+    from .config.base import ModelConfig
+
+    sections = {"model": ModelConfig, "data": DataConfig, "train": TrainConfig, "eval": EvalConfig}
+    if args.target in sections:
+        cls = sections[args.target]
+    else:
+        slot, _, kind = args.target.partition(".")
+        if not kind:
+            raise SpatialActorError(
+                f"fields: expected one of {', '.join(sections)} or SLOT.KIND (e.g. fusion.sgm_gate), got {args.target!r}"
+            )
+        cls = _catalog(args).components.entry(slot, kind).config_cls
+    print(f"{args.target} ({cls.__name__}):")
+    for name, field in cls.model_fields.items():
+        default = field.default if field.default is not None or not field.is_required() else "<required>"
+        print(f"  {name:<22} = {default!r:<30} {field.description or ''}")
+    return 0
+
+
+# -- parser ------------------------------------------------------------------------------------
+
+SET_HELP = (
+    "Override one field after resolution: PATH=VALUE (YAML value). A path starting with a slot or "
+    "'model' is relative to the pipeline, e.g. fusion.mid_channels=64, model.width=96, train.steps=100. "
+    "List the fields with `spatialactor fields model|data|train|eval|SLOT.KIND`."
+)
+
+
+def _add_resolution_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default="paper", help="Model-size preset: 'paper' (as written) or one from registry.yaml, e.g. 'tiny'.")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="spatialactor",
+        description="SpatialActor: robust 3D-aware manipulation policies as a plugin framework.",
+    )
+    parser.add_argument("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    parser.add_argument("--no-plugin", action="append", default=[], metavar="NAME", help="Do not load plugin NAME.")
+    parser.add_argument("--strict", action="store_true", help="Fail if any plugin fails to import.")
+    parser.add_argument("--registry", type=_path, default=None, help="Registry file (default: the project's registry.yaml).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("plugins", help="List plugins, their versions, kinds per slot and ablation toggles.")
+    p.set_defaults(func=cmd_plugins)
+
+    reg = sub.add_parser("registry", help="Named configurations of registry.yaml.")
+    reg_sub = reg.add_subparsers(dest="registry_command", required=True, metavar="ACTION")
+    p = reg_sub.add_parser("list", help="Every entry with its base, toggles and paper table/row.")
+    p.set_defaults(func=cmd_registry_list)
+    p = reg_sub.add_parser("show", help="The resolved config of an entry (YAML) and its hash.")
+    p.add_argument("name", help="Registry entry.")
+    p.add_argument("--json", action="store_true", help="Print JSON instead of YAML.")
+    _add_resolution_args(p)
+    p.set_defaults(func=cmd_registry_show)
+
+    p = sub.add_parser(
+        "ablate",
+        help="Apply ablation toggles to an entry; with --dry-run print the result and what changed.",
+        description="Resolve NAME, apply each --disable TOGGLE in order, then train and evaluate "
+        "the ablated config and NAME side by side (or, with --dry-run, only print them).",
+    )
+    p.add_argument("name", help="Registry entry to ablate.")
+    p.add_argument("--disable", action="append", default=[], metavar="TOGGLE", help="Ablation toggle (repeatable).")
+    p.add_argument("--dry-run", action="store_true", help="Print the resolved ablated config and the diff; run nothing.")
+    _add_resolution_args(p)
+    p.set_defaults(func=cmd_ablate)
+
+    p = sub.add_parser("fields", help="Describe the fields of model/data/train/eval or of a kind (SLOT.KIND).")
+    p.add_argument("target", help="model, data, train, eval, or SLOT.KIND such as fusion.sgm_gate.")
+    p.set_defaults(func=cmd_fields)
+
+    for add in _extra_subcommands():
+        add(sub)
+    return parser
+
+
+def _extra_subcommands() -> list[Callable[[Any], None]]:
+    """Subcommands that live beside their subsystem (simulation, training)."""
+    from .sim.cli import add_subcommands as sim_commands
+
+    return [sim_commands]
+
+
+def _path(text: str) -> Any:
+    from pathlib import Path
+
+    return Path(text)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``spatialactor`` command; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SpatialActorError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

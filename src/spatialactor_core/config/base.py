@@ -1,0 +1,205 @@
+"""Base configs: one pydantic base per slot, the model-level settings, and the pipeline config.
+
+Slot configs carry a ``kind`` discriminator. Concrete kinds are defined by plugins and join at run
+time through :class:`~spatialactor_core.registry.ComponentRegistry`, which is the only place that
+maps a ``kind`` string to a class.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, ClassVar, Literal, get_args
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveInt,
+    SerializeAsAny,
+    ValidationInfo,
+    model_validator,
+)
+
+__all__ = [
+    "SLOTS",
+    "ActionHeadConfig",
+    "ComponentConfig",
+    "DepthExpertConfig",
+    "FrozenModel",
+    "FusionConfig",
+    "GeometryEncoderConfig",
+    "ModelConfig",
+    "PipelineConfig",
+    "PositionEncodingConfig",
+    "SemanticEncoderConfig",
+    "Slot",
+    "WeightsRef",
+    "config_hash",
+]
+
+Slot = Literal["semantic", "geometry", "depth_expert", "fusion", "posenc", "head"]
+SLOTS: tuple[Slot, ...] = get_args(Slot)
+
+
+class FrozenModel(BaseModel):
+    """Frozen data with no unknown fields."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class WeightsRef(FrozenModel):
+    """A reference to pretrained weights: an upstream name and, optionally, a local directory.
+
+    Weights are resolved to a local directory by the ``spatialactor_resolve_weights`` hook; nothing
+    is ever downloaded.
+    """
+
+    name: str = Field(description="Upstream checkpoint name, e.g. a model-hub id; used for lookup only.")
+    path: Path | None = Field(None, description="Local directory holding the checkpoint, if known.")
+
+
+class ComponentConfig(FrozenModel):
+    """Base for every slot config. Subclasses narrow ``kind`` to one Literal."""
+
+    slot: ClassVar[Slot]
+    requires: ClassVar[frozenset[Slot]] = frozenset()
+    kind: str = Field(description="Which registered component builds this slot.")
+
+
+class SemanticEncoderConfig(ComponentConfig):
+    """RGB -> multi-scale semantic feature maps; instruction -> text tokens."""
+
+    slot: ClassVar[Slot] = "semantic"
+    weights: WeightsRef | None = Field(None, description="None: random init.")
+    image_features: bool = Field(
+        True, description="Produce image features; False keeps only the text tower (entangled baseline)."
+    )
+
+
+class GeometryEncoderConfig(ComponentConfig):
+    """Raw depth (and optionally RGB and xyz) -> multi-scale geometric feature maps."""
+
+    slot: ClassVar[Slot] = "geometry"
+    weights: WeightsRef | None = Field(None, description="None: random init.")
+
+
+class DepthExpertConfig(ComponentConfig):
+    """Monocular depth prior: RGB -> multi-scale features (not a depth map)."""
+
+    slot: ClassVar[Slot] = "depth_expert"
+    weights: WeightsRef | None = Field(None, description="None: random init (tests, tiny).")
+    freeze: bool = Field(True, description="Keep the prior frozen while training the policy.")
+
+
+class FusionConfig(ComponentConfig):
+    """Fuses the raw-depth pyramid with the depth expert's pyramid into one."""
+
+    slot: ClassVar[Slot] = "fusion"
+
+
+class PositionEncodingConfig(ComponentConfig):
+    """Adds position information to tokens from their 3D points or grid positions."""
+
+    slot: ClassVar[Slot] = "posenc"
+
+
+class ActionHeadConfig(ComponentConfig):
+    """Tokens -> per-view heatmaps, rotation bins, gripper and collision logits, and losses."""
+
+    slot: ClassVar[Slot] = "head"
+
+
+SLOT_BASES: dict[Slot, type[ComponentConfig]] = {
+    "semantic": SemanticEncoderConfig,
+    "geometry": GeometryEncoderConfig,
+    "depth_expert": DepthExpertConfig,
+    "fusion": FusionConfig,
+    "posenc": PositionEncodingConfig,
+    "head": ActionHeadConfig,
+}
+
+
+class ModelConfig(FrozenModel):
+    """Model-level settings shared by every slot."""
+
+    image_size: PositiveInt = Field(128, description="Square input resolution of every view.")
+    views: tuple[str, ...] = Field(
+        ("front", "left_shoulder", "right_shoulder", "wrist"), description="Camera names, in order."
+    )
+    width: PositiveInt = Field(512, description="Token width D of the Spatial Transformer.")
+    heads: PositiveInt = Field(8, description="Attention heads.")
+    view_layers: int = Field(4, ge=0, description="View-level self-attention + FFN blocks.")
+    scene_layers: int = Field(4, ge=0, description="Scene-level self-attention + FFN blocks.")
+    ffn_mult: PositiveInt = Field(4, description="FFN hidden width as a multiple of width.")
+    dropout: NonNegativeFloat = Field(0.1, le=1.0, description="Dropout in attention and FFN blocks.")
+    token_stride: PositiveInt = Field(8, description="Stride (w.r.t. the image) of the token grid.")
+    neck_width: PositiveInt = Field(256, description="Channels of the FPN that merges the pyramids.")
+    proprio_dim: PositiveInt = Field(18, description="Size P of the proprioceptive vector.")
+    text_max_length: PositiveInt = Field(77, description="Instruction tokens kept.")
+    workspace_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = Field(
+        ((-0.4, -0.5, -0.05), (0.4, 0.5, 0.6)),
+        description="Axis-aligned (min xyz, max xyz) of the workspace in the robot-base frame, metres.",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> ModelConfig:
+        if self.width % self.heads:
+            raise ValueError(f"width={self.width} is not divisible by heads={self.heads}")
+        lo, hi = self.workspace_bounds
+        if any(a >= b for a, b in zip(lo, hi, strict=True)):
+            raise ValueError(f"workspace_bounds={self.workspace_bounds}: each min must be below its max")
+        if self.image_size % self.token_stride:
+            raise ValueError(f"image_size={self.image_size} is not divisible by token_stride={self.token_stride}")
+        return self
+
+
+class PipelineConfig(FrozenModel):
+    """The six slots plus model-level settings. ``depth_expert`` may be absent (no SGM)."""
+
+    semantic: SerializeAsAny[SemanticEncoderConfig]
+    geometry: SerializeAsAny[GeometryEncoderConfig]
+    depth_expert: SerializeAsAny[DepthExpertConfig] | None = None
+    fusion: SerializeAsAny[FusionConfig]
+    posenc: SerializeAsAny[PositionEncodingConfig]
+    head: SerializeAsAny[ActionHeadConfig]
+    model: ModelConfig = ModelConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _parse_slots(cls, data: Any, info: ValidationInfo) -> Any:
+        """Send raw slot dicts to the component registry (passed in the validation context)."""
+        if not isinstance(data, dict):
+            return data
+        registry = (info.context or {}).get("registry")
+        out = dict(data)
+        for slot in SLOTS:
+            raw = out.get(slot)
+            if isinstance(raw, dict):
+                if registry is None:
+                    raise ValueError(f"{slot}: a raw dict needs a component registry in the validation context")
+                out[slot] = registry.parse(slot, raw)
+        return out
+
+    @model_validator(mode="after")
+    def _check_requires(self) -> PipelineConfig:
+        for slot in SLOTS:
+            cfg = getattr(self, slot)
+            if cfg is None:
+                continue
+            for needed in sorted(cfg.requires):
+                if getattr(self, needed) is None:
+                    raise ValueError(f"{slot}: kind {cfg.kind!r} requires the {needed!r} slot, which is empty")
+        return self
+
+    def slots(self) -> dict[Slot, ComponentConfig | None]:
+        """The six slot configs by name."""
+        return {slot: getattr(self, slot) for slot in SLOTS}
+
+
+def config_hash(cfg: BaseModel) -> str:
+    """A stable 12-hex-digit hash of a config's JSON form (key order and float repr fixed)."""
+    blob = json.dumps(cfg.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]

@@ -1,0 +1,58 @@
+"""Experiment configs: what a registry entry names besides the network (data, training, evaluation)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt
+
+from .base import FrozenModel, PipelineConfig
+
+__all__ = ["DataConfig", "EvalConfig", "ExperimentConfig", "NoiseLevel", "TrainConfig"]
+
+NoiseLevel = Literal["none", "light", "middle", "heavy"]
+
+
+class DataConfig(FrozenModel):
+    """Which demonstrations a run trains on."""
+
+    suite: str = Field("core", description="Task suite whose demonstrations are used.")
+    tasks: tuple[str, ...] | None = Field(None, description="Subset of the suite's tasks; None: all.")
+    demos_per_task: PositiveInt = Field(100, description="Demonstrations per task used for training.")
+
+
+class TrainConfig(FrozenModel):
+    """Optimisation settings (LAMB, warm-up then cosine decay, SE(3) augmentation)."""
+
+    steps: PositiveInt = Field(40_000, description="Optimiser steps.")
+    batch_size: PositiveInt = Field(192, description="Global batch size.")
+    lr: PositiveFloat = Field(2.4e-3, description="Peak learning rate at `lr_reference_batch`.")
+    lr_reference_batch: PositiveInt = Field(192, description="Batch size `lr` refers to (linear scaling).")
+    warmup_steps: int = Field(2000, ge=0, description="Linear warm-up steps.")
+    weight_decay: NonNegativeFloat = Field(1e-4, description="LAMB weight decay.")
+    grad_clip: PositiveFloat = Field(10.0, description="Global gradient-norm clip.")
+    aug_translation: NonNegativeFloat = Field(0.125, description="SE(3) aug: max |translation| per axis, m.")
+    aug_yaw_deg: NonNegativeFloat = Field(45.0, description="SE(3) aug: max |yaw| in degrees.")
+    noise: NoiseLevel = Field("none", description="Training-time point-cloud noise level.")
+    seed: int = Field(0, description="Seed for init, sampling and augmentation.")
+    checkpoint_every: PositiveInt = Field(500, description="Steps between checkpoints.")
+    amp: bool = Field(True, description="Mixed precision on a GPU (ignored on the CPU).")
+
+
+class EvalConfig(FrozenModel):
+    """Evaluation protocol."""
+
+    suite: str = Field("core", description="Task suite evaluated.")
+    episodes: PositiveInt = Field(25, description="Episodes per task and seed.")
+    seeds: tuple[int, ...] = Field((0, 1, 2), description="Evaluation seeds.")
+    noise: NoiseLevel = Field("none", description="Evaluation-time point-cloud noise level.")
+    max_keyframes: PositiveInt = Field(25, description="Keyframe steps per episode.")
+
+
+class ExperimentConfig(FrozenModel):
+    """A resolved registry entry: the network plus data, training and evaluation settings."""
+
+    pipeline: PipelineConfig
+    data: DataConfig = DataConfig()
+    train: TrainConfig = TrainConfig()
+    eval: EvalConfig = EvalConfig()

@@ -1,0 +1,235 @@
+"""``registry.yaml``: named experiment configs, resolved in a fixed order.
+
+Resolution of an entry: ``base`` (single inheritance, cycles rejected) -> ``override`` (deep merge
+per slot; a changed ``kind`` replaces the slot) -> ``ablate`` (toggles, in order) -> preset ->
+``--set path=value`` -> validation. The result is frozen and hashed by
+:func:`~spatialactor_core.config.base.config_hash`.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError, RegistryError
+from .base import SLOTS
+
+__all__ = ["RegistryEntry", "RegistryFile", "apply_sets", "deep_merge", "merge_override"]
+
+SCHEMA_VERSION = 1
+ENTRY_KEYS = frozenset({"base", "paper", "pipeline", "override", "ablate", "data", "train", "eval", "description"})
+SECTIONS = ("data", "train", "eval")
+
+
+@dataclass(frozen=True)
+class RegistryEntry:
+    """One named entry as written in the file."""
+
+    name: str
+    raw: Mapping[str, Any]
+    line: int
+
+    @property
+    def paper(self) -> Mapping[str, str] | None:
+        return self.raw.get("paper")
+
+    @property
+    def base(self) -> str | None:
+        return self.raw.get("base")
+
+    @property
+    def ablate(self) -> list[str]:
+        return list(self.raw.get("ablate") or [])
+
+
+@dataclass(frozen=True)
+class RegistryFile:
+    """The parsed ``registry.yaml``."""
+
+    path: Path
+    entries: dict[str, RegistryEntry]
+    suites: dict[str, list[str]] = field(default_factory=dict)
+    presets: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path: Path) -> RegistryFile:
+        """Read and structurally check a registry file.
+
+        Raises:
+            ConfigError: the file is missing, is malformed YAML (file and line are named), or has an
+                entry with unknown keys.
+        """
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read registry file: {exc.strerror}") from None
+        try:
+            node = yaml.compose(text, Loader=yaml.SafeLoader)
+            data = yaml.safe_load(text)
+        except yaml.MarkedYAMLError as exc:
+            mark = exc.problem_mark or exc.context_mark
+            where = f"{path}:{mark.line + 1}" if mark else str(path)
+            raise ConfigError(f"{where}: malformed YAML: {exc.problem or exc.context}") from None
+        if not isinstance(data, dict) or "configs" not in data:
+            raise ConfigError(f"{path}: expected a mapping with a 'configs' key")
+        if data.get("schema") != SCHEMA_VERSION:
+            raise ConfigError(f"{path}: schema must be {SCHEMA_VERSION}, got {data.get('schema')!r}")
+        lines = _entry_lines(node)
+        entries: dict[str, RegistryEntry] = {}
+        for name, raw in (data["configs"] or {}).items():
+            line = lines.get(str(name), 0)
+            if not isinstance(raw, dict):
+                raise ConfigError(f"{path}:{line}: entry {name!r} must be a mapping")
+            unknown = sorted(set(raw) - ENTRY_KEYS)
+            if unknown:
+                raise ConfigError(
+                    f"{path}:{line}: entry {name!r}: unknown key(s) {', '.join(unknown)}; "
+                    f"allowed: {', '.join(sorted(ENTRY_KEYS))}"
+                )
+            if ("base" in raw) == ("pipeline" in raw):
+                raise ConfigError(f"{path}:{line}: entry {name!r} needs exactly one of 'base' or 'pipeline'")
+            entries[str(name)] = RegistryEntry(str(name), raw, line)
+        return cls(path, entries, dict(data.get("suites") or {}), dict(data.get("presets") or {}))
+
+    def entry(self, name: str) -> RegistryEntry:
+        """Entry ``name``; an unknown name lists the valid ones."""
+        try:
+            return self.entries[name]
+        except KeyError:
+            raise RegistryError(f"unknown registry entry {name!r}; entries: {', '.join(sorted(self.entries))}") from None
+
+    def where(self, name: str) -> str:
+        """``file:line`` of entry ``name``, for error messages."""
+        return f"{self.path}:{self.entries[name].line}"
+
+    def chain(self, name: str) -> list[RegistryEntry]:
+        """The inheritance chain of ``name``, root first.
+
+        Raises:
+            RegistryError: an unknown base or an inheritance cycle (the cycle is spelled out).
+        """
+        chain: list[RegistryEntry] = []
+        seen: list[str] = []
+        current: str | None = name
+        while current is not None:
+            if current in seen:
+                cycle = " -> ".join([*seen[seen.index(current):], current])
+                raise RegistryError(f"{self.path}: inheritance cycle: {cycle}")
+            seen.append(current)
+            if current not in self.entries:
+                child = seen[-2] if len(seen) > 1 else None
+                where = f"{self.where(child)}: entry {child!r} has " if child else ""
+                raise RegistryError(f"{where}unknown base {current!r}; entries: {', '.join(sorted(self.entries))}")
+            entry = self.entries[current]
+            chain.append(entry)
+            current = entry.base
+        return chain[::-1]
+
+    def raw_config(self, name: str) -> tuple[dict[str, Any], list[str]]:
+        """Merge the chain of ``name`` into one raw experiment dict and the toggles to apply.
+
+        Returns:
+            ``({"pipeline": ..., "data": ..., "train": ..., "eval": ...}, toggles)``; toggles of
+            ancestors come first.
+        """
+        raw: dict[str, Any] = {}
+        toggles: list[str] = []
+        for entry in self.chain(name):
+            if "pipeline" in entry.raw:
+                raw = {"pipeline": copy.deepcopy(entry.raw["pipeline"])}
+            for section in SECTIONS:
+                if section in entry.raw:
+                    raw[section] = deep_merge(raw.get(section, {}), entry.raw[section])
+            if "override" in entry.raw:
+                try:
+                    raw = merge_override(raw, entry.raw["override"])
+                except ConfigError as exc:
+                    raise ConfigError(f"{self.where(entry.name)}: entry {entry.name!r}: {exc}") from None
+            toggles.extend(entry.ablate)
+        return raw, toggles
+
+
+def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """Recursively merge ``update`` into a copy of ``base`` (mappings merge; other values replace)."""
+    out = copy.deepcopy(dict(base))
+    for key, value in update.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def merge_override(raw: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Apply an ``override`` block: slot names and ``model`` go to the pipeline, sections stay.
+
+    A slot whose ``kind`` changes is replaced, not merged; ``null`` empties a slot.
+    """
+    out = copy.deepcopy(dict(raw))
+    pipeline = out.setdefault("pipeline", {})
+    for key, value in override.items():
+        if key in SLOTS:
+            old = pipeline.get(key)
+            if value is None or not isinstance(old, Mapping) or value.get("kind", old.get("kind")) != old.get("kind"):
+                pipeline[key] = copy.deepcopy(value)
+            else:
+                pipeline[key] = deep_merge(old, value)
+        elif key == "model":
+            pipeline["model"] = deep_merge(pipeline.get("model", {}), value)
+        elif key in SECTIONS:
+            out[key] = deep_merge(out.get(key, {}), value)
+        else:
+            raise ConfigError(
+                f"override: unknown key {key!r}; expected a slot ({', '.join(SLOTS)}), 'model' or {', '.join(SECTIONS)}"
+            )
+    return out
+
+
+def apply_sets(raw: Mapping[str, Any], sets: Sequence[str]) -> dict[str, Any]:
+    """Apply CLI ``--set path=value`` assignments (values parsed as YAML).
+
+    A path starting with a slot name or ``model`` is taken relative to ``pipeline``, so
+    ``fusion.mid_channels=64`` and ``pipeline.fusion.mid_channels=64`` are the same.
+
+    Raises:
+        ConfigError: an assignment without ``=`` or a path through a non-mapping.
+    """
+    out = copy.deepcopy(dict(raw))
+    for assignment in sets:
+        path, sep, text = assignment.partition("=")
+        if not sep or not path:
+            raise ConfigError(f"--set {assignment!r}: expected PATH=VALUE, e.g. fusion.mid_channels=64")
+        keys = path.strip().split(".")
+        if keys[0] in (*SLOTS, "model"):
+            keys = ["pipeline", *keys]
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {assignment!r}: value is not valid YAML") from None
+        node = out
+        for i, key in enumerate(keys[:-1]):
+            nxt = node.get(key)
+            if nxt is None:
+                nxt = node[key] = {}
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"--set {assignment!r}: {'.'.join(keys[: i + 1])} is not a mapping")
+            node = nxt
+        if keys[-1] == "kind" and isinstance(node.get("kind"), str) and node["kind"] != value:
+            node.clear()
+        node[keys[-1]] = value
+    return out
+
+
+def _entry_lines(root: yaml.Node | None) -> dict[str, int]:
+    """1-based line of each entry under ``configs`` in the composed YAML tree."""
+    if not isinstance(root, yaml.MappingNode):
+        return {}
+    for key, value in root.value:
+        if key.value == "configs" and isinstance(value, yaml.MappingNode):
+            return {k.value: k.start_mark.line + 1 for k, _ in value.value}
+    return {}

@@ -1,0 +1,25 @@
+"""Exceptions with one-line messages that name the field, file or plugin at fault."""
+
+from __future__ import annotations
+
+__all__ = ["ConfigError", "PluginError", "RegistryError", "SpatialActorError", "WeightsError"]
+
+
+class SpatialActorError(Exception):
+    """Base class: the CLI prints ``error: <message>`` and exits with status 2."""
+
+
+class ConfigError(SpatialActorError):
+    """A configuration value, field or file is invalid."""
+
+
+class RegistryError(SpatialActorError):
+    """A kind, toggle or registry entry is unknown, duplicated or cyclic."""
+
+
+class PluginError(SpatialActorError):
+    """A plugin failed to import or to register."""
+
+
+class WeightsError(SpatialActorError):
+    """A checkpoint is missing, corrupt or of another architecture."""

@@ -1,0 +1,65 @@
+"""Hook specifications: the complete plugin contract of spatialactor.
+
+A plugin is a module (or object) with functions marked ``@spatialactor_core.hookimpl`` whose names
+match the hooks below. Third-party plugins are found through the ``spatialactor`` entry-point group;
+the built-in plugins of the core use the very same hooks.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pluggy
+
+from .config.base import WeightsRef
+from .registry import AblationRegistry, ComponentRegistry
+
+__all__ = [
+    "PROJECT",
+    "hookimpl",
+    "hookspec",
+    "spatialactor_register_ablations",
+    "spatialactor_register_components",
+    "spatialactor_resolve_weights",
+]
+
+PROJECT = "spatialactor"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def spatialactor_register_components(registry: ComponentRegistry) -> None:
+    """Add component kinds with ``registry.add(ConfigCls, build=..., tiny=...)``.
+
+    ``ConfigCls`` subclasses one slot's base config and narrows ``kind`` to a single Literal.
+    ``build(cfg, ctx)`` returns the module; ``tiny()`` returns a config that builds a small,
+    randomly initialised variant on the CPU in well under a second. Keep the imports of this hook
+    light: import torch-heavy upstream libraries inside ``build``.
+
+    :param registry: a registrar scoped to the calling plugin; a kind that another plugin already
+        registered raises an error naming both plugins.
+    """
+
+
+@hookspec
+def spatialactor_register_ablations(ablations: AblationRegistry) -> None:
+    """Add named ablation toggles with ``ablations.add(name, fn, paper=...)``.
+
+    ``fn(cfg, catalog) -> cfg`` must be pure, and its docstring is the single statement of what the
+    toggle removes. Toggles are used as ``spatialactor ablate NAME --disable TOGGLE`` and as
+    ``ablate: [TOGGLE]`` in ``registry.yaml``.
+
+    :param ablations: a registrar scoped to the calling plugin; duplicate names raise.
+    """
+
+
+@hookspec(firstresult=True)
+def spatialactor_resolve_weights(ref: WeightsRef) -> Path | None:
+    """Return a local directory that holds the checkpoint ``ref`` names, or None to pass.
+
+    The first non-None result wins; plugins registered later are asked first. Nothing may be
+    downloaded: a resolver only looks on local disks.
+
+    :param ref: the weights reference of a slot config.
+    """

@@ -1,0 +1,147 @@
+"""The plugin manager: built-in plugins plus entry-point discovery, one plugin at a time."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata as md
+import os
+import types
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import pluggy
+
+from . import hookspecs
+from .errors import PluginError
+
+__all__ = [
+    "AUTOLOAD_ENV",
+    "BUILTIN_PLUGINS",
+    "ENTRY_POINT_GROUP",
+    "PluginInfo",
+    "PluginLoadReport",
+    "make_plugin_manager",
+]
+
+ENTRY_POINT_GROUP = "spatialactor"
+AUTOLOAD_ENV = "SPATIALACTOR_DISABLE_PLUGIN_AUTOLOAD"
+BUILTIN_PLUGINS: tuple[tuple[str, str], ...] = (
+    ("builtins", "spatialactor_builtins.plugin"),
+    ("ablations", "spatialactor_ablations.plugin"),
+    ("local_weights", "spatialactor_builtins.weights"),
+)
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """A registered plugin and where it came from."""
+
+    name: str
+    module: str
+    distribution: str
+    version: str
+
+
+@dataclass
+class PluginLoadReport:
+    """What discovery loaded, skipped and failed to load."""
+
+    loaded: list[PluginInfo] = field(default_factory=list)
+    blocked: list[str] = field(default_factory=list)
+    failed: list[PluginError] = field(default_factory=list)
+
+
+def make_plugin_manager(
+    *,
+    autoload: bool = True,
+    blocked: Iterable[str] = (),
+    strict: bool = False,
+    extra: Sequence[tuple[str, object]] = (),
+    builtins: bool = True,
+) -> tuple[pluggy.PluginManager, PluginLoadReport]:
+    """Create a plugin manager: hookspecs, blocks, built-ins, entry points, then ``check_pending``.
+
+    Args:
+        autoload: load plugins from the ``spatialactor`` entry-point group, unless the environment
+            variable ``SPATIALACTOR_DISABLE_PLUGIN_AUTOLOAD`` is set to a non-empty value.
+        blocked: plugin names (entry-point names or built-in names) that must not be registered.
+        strict: raise on the first plugin that fails to import instead of reporting it.
+        extra: ``(name, plugin)`` pairs registered after the built-ins (tests, notebooks).
+        builtins: register the core's built-in plugins.
+
+    Returns:
+        The manager and a report of what was loaded, blocked and failed.
+
+    Raises:
+        PluginError: a plugin failed to import with ``strict``, two entry points share a name, or a
+            plugin implements a hook that does not exist.
+    """
+    pm = pluggy.PluginManager(hookspecs.PROJECT)
+    pm.add_hookspecs(hookspecs)
+    report = PluginLoadReport()
+    for name in blocked:
+        pm.set_blocked(name)
+        report.blocked.append(name)
+
+    if builtins:
+        core = _distribution_of("spatialactor_core")
+        for name, module_name in BUILTIN_PLUGINS:
+            if pm.is_blocked(name):
+                continue
+            module = importlib.import_module(module_name)
+            pm.register(module, name=name)
+            report.loaded.append(PluginInfo(name, module_name, *core))
+    for name, plugin in extra:
+        if not pm.is_blocked(name):
+            pm.register(plugin, name=name)
+            report.loaded.append(PluginInfo(name, getattr(plugin, "__name__", repr(plugin)), "<extra>", ""))
+
+    if autoload and not os.environ.get(AUTOLOAD_ENV):
+        _load_entry_points(pm, report, strict=strict)
+    try:
+        pm.check_pending()
+    except pluggy.PluginValidationError as exc:
+        raise PluginError(f"plugin {exc.plugin!r} implements an unknown hook: {exc}") from None
+    return pm, report
+
+
+def _load_entry_points(pm: pluggy.PluginManager, report: PluginLoadReport, *, strict: bool) -> None:
+    seen: dict[str, str] = {}
+    for dist in md.distributions():
+        dist_name = dist.metadata["Name"] or "<unknown>"
+        for ep in dist.entry_points:
+            if ep.group != ENTRY_POINT_GROUP:
+                continue
+            if ep.name in seen and seen[ep.name] != dist_name:
+                raise PluginError(
+                    f"entry point {ep.name!r} in group {ENTRY_POINT_GROUP!r} is declared by both "
+                    f"{seen[ep.name]!r} and {dist_name!r}; plugin names must be unique"
+                )
+            if ep.name in seen or pm.get_plugin(ep.name) is not None:
+                continue
+            seen[ep.name] = dist_name
+            if pm.is_blocked(ep.name):
+                continue
+            try:
+                plugin = ep.load()
+                pm.register(plugin, name=ep.name)
+            except Exception as exc:  # noqa: BLE001 - any import error is reported, not raised
+                err = PluginError(
+                    f"plugin {ep.name!r} from distribution {dist_name!r} {dist.version} failed to load "
+                    f"({ep.value}): {type(exc).__name__}: {exc}"
+                )
+                if strict:
+                    raise err from exc
+                report.failed.append(err)
+                continue
+            module = plugin.__name__ if isinstance(plugin, types.ModuleType) else ep.value
+            report.loaded.append(PluginInfo(ep.name, module, dist_name, dist.version))
+
+
+def _distribution_of(package: str) -> tuple[str, str]:
+    for dist_name in md.packages_distributions().get(package, ()):
+        try:
+            return dist_name, md.version(dist_name)
+        except md.PackageNotFoundError:
+            continue
+    return "spatialactor", "0+unknown"

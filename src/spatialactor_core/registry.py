@@ -1,0 +1,229 @@
+"""Registries filled by plugins: the only place where a ``kind`` string is mapped to a class.
+
+Plugins receive a registrar scoped to themselves (see :meth:`ComponentRegistry.scoped`), so that a
+duplicate kind or a malformed registration names the plugin at fault.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any, Union, get_args
+
+from pydantic import Field, TypeAdapter, ValidationError
+from torch import nn
+
+from .config.base import SLOT_BASES, SLOTS, ComponentConfig, PipelineConfig, Slot
+from .errors import ConfigError, RegistryError
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from .build import BuildContext
+    from .catalog import Catalog
+
+__all__ = ["AblationRegistry", "ComponentRegistry", "KindEntry", "ToggleEntry"]
+
+
+@dataclass(frozen=True)
+class KindEntry:
+    """One registered component kind."""
+
+    slot: Slot
+    kind: str
+    config_cls: type[ComponentConfig]
+    build: Callable[[Any, BuildContext], nn.Module]
+    tiny: Callable[[], ComponentConfig]
+    plugin: str
+
+
+class ComponentRegistry:
+    """Kinds per slot, each with its config class, builder and tiny variant."""
+
+    def __init__(self) -> None:
+        self._kinds: dict[Slot, dict[str, KindEntry]] = {slot: {} for slot in SLOTS}
+        self._adapters: dict[Slot, TypeAdapter[Any]] = {}
+
+    def scoped(self, plugin: str) -> _ScopedComponents:
+        """A registrar that records ``plugin`` as the owner of what it adds."""
+        return _ScopedComponents(self, plugin)
+
+    def add(
+        self,
+        config_cls: type[ComponentConfig],
+        *,
+        build: Callable[[Any, BuildContext], nn.Module],
+        tiny: Callable[[], ComponentConfig],
+        plugin: str = "<direct>",
+    ) -> None:
+        """Register a kind. The kind name and slot are read from ``config_cls``.
+
+        Raises:
+            RegistryError: ``config_cls`` is not a slot config with a single literal kind, or another
+                plugin already registered the same kind for the slot.
+        """
+        slot = getattr(config_cls, "slot", None)
+        if not (isinstance(config_cls, type) and issubclass(config_cls, ComponentConfig)) or slot not in SLOTS:
+            raise RegistryError(f"plugin {plugin!r}: {config_cls!r} is not a subclass of a slot config")
+        kinds = get_args(config_cls.model_fields["kind"].annotation)
+        if len(kinds) != 1 or not isinstance(kinds[0], str):
+            raise RegistryError(
+                f"plugin {plugin!r}: {config_cls.__name__}.kind must be a single Literal string, "
+                f"got {config_cls.model_fields['kind'].annotation!r}"
+            )
+        kind = kinds[0]
+        if not issubclass(config_cls, SLOT_BASES[slot]):
+            raise RegistryError(f"plugin {plugin!r}: {config_cls.__name__} must subclass {SLOT_BASES[slot].__name__}")
+        if kind in self._kinds[slot]:
+            other = self._kinds[slot][kind].plugin
+            raise RegistryError(f"kind {kind!r} for slot {slot!r} is registered by both plugin {other!r} and plugin {plugin!r}")
+        self._kinds[slot][kind] = KindEntry(slot, kind, config_cls, build, tiny, plugin)
+        self._adapters.pop(slot, None)
+
+    def kinds(self, slot: Slot) -> list[str]:
+        """Registered kind names of ``slot``, sorted."""
+        return sorted(self._kinds[slot])
+
+    def all_kinds(self) -> Iterator[KindEntry]:
+        """Every registered kind of every slot."""
+        for slot in SLOTS:
+            yield from (self._kinds[slot][k] for k in sorted(self._kinds[slot]))
+
+    def entry(self, slot: Slot, kind: str) -> KindEntry:
+        """The registration of ``kind`` in ``slot``.
+
+        Raises:
+            RegistryError: the kind is unknown; the message lists the valid ones.
+        """
+        if slot not in self._kinds:
+            raise RegistryError(f"unknown slot {slot!r}; slots are {', '.join(SLOTS)}")
+        try:
+            return self._kinds[slot][kind]
+        except KeyError:
+            valid = ", ".join(repr(k) for k in self.kinds(slot)) or "none registered"
+            raise RegistryError(f"{slot}.kind: unknown kind {kind!r}; valid kinds: {valid}") from None
+
+    def parse(self, slot: Slot, raw: Mapping[str, Any]) -> ComponentConfig:
+        """Validate a raw slot dict into the config class its ``kind`` names.
+
+        Raises:
+            RegistryError: unknown kind. ConfigError: unknown or mistyped field (its path is named).
+        """
+        if "kind" not in raw:
+            raise ConfigError(f"{slot}: missing 'kind'; valid kinds: {', '.join(self.kinds(slot))}")
+        entry = self.entry(slot, raw["kind"])
+        try:
+            return entry.config_cls.model_validate(dict(raw))
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error(exc, prefix=slot)) from None
+
+    def adapter(self, slot: Slot) -> TypeAdapter[Any]:
+        """A discriminated-union ``TypeAdapter`` over the slot's registered kinds (for schemas)."""
+        if slot not in self._adapters:
+            classes = tuple(self._kinds[slot][k].config_cls for k in self.kinds(slot))
+            if not classes:
+                raise RegistryError(f"no kinds registered for slot {slot!r}")
+            union = classes[0] if len(classes) == 1 else Annotated[Union[classes], Field(discriminator="kind")]  # noqa: UP007
+            self._adapters[slot] = TypeAdapter(union)
+        return self._adapters[slot]
+
+
+class _ScopedComponents:
+    """The registrar handed to one plugin's ``spatialactor_register_components``."""
+
+    def __init__(self, registry: ComponentRegistry, plugin: str) -> None:
+        self._registry, self.plugin = registry, plugin
+
+    def add(
+        self,
+        config_cls: type[ComponentConfig],
+        *,
+        build: Callable[[Any, BuildContext], nn.Module],
+        tiny: Callable[[], ComponentConfig],
+    ) -> None:
+        """Register a kind; see :meth:`ComponentRegistry.add`."""
+        self._registry.add(config_cls, build=build, tiny=tiny, plugin=self.plugin)
+
+
+Toggle = Callable[[PipelineConfig, "Catalog"], PipelineConfig]
+
+
+@dataclass(frozen=True)
+class ToggleEntry:
+    """One registered ablation toggle."""
+
+    name: str
+    apply: Toggle
+    paper: str
+    plugin: str
+
+    @property
+    def doc(self) -> str:
+        """The toggle's statement of what it removes (its docstring)."""
+        return " ".join((self.apply.__doc__ or "").split())
+
+
+class AblationRegistry:
+    """Named, pure ``PipelineConfig -> PipelineConfig`` toggles (``--disable NAME``)."""
+
+    def __init__(self) -> None:
+        self._toggles: dict[str, ToggleEntry] = {}
+
+    def scoped(self, plugin: str) -> _ScopedAblations:
+        """A registrar that records ``plugin`` as the owner of what it adds."""
+        return _ScopedAblations(self, plugin)
+
+    def add(self, name: str, apply: Toggle, *, paper: str, plugin: str = "<direct>") -> None:
+        """Register toggle ``name``.
+
+        Raises:
+            RegistryError: the name is taken (both plugins are named) or ``apply`` has no docstring.
+        """
+        if name in self._toggles:
+            raise RegistryError(
+                f"ablation toggle {name!r} is registered by both plugin {self._toggles[name].plugin!r} and plugin {plugin!r}"
+            )
+        if not (apply.__doc__ or "").strip():
+            raise RegistryError(f"plugin {plugin!r}: toggle {name!r} needs a docstring saying what it removes")
+        self._toggles[name] = ToggleEntry(name, apply, paper, plugin)
+
+    def names(self) -> list[str]:
+        """Registered toggle names, sorted."""
+        return sorted(self._toggles)
+
+    def entry(self, name: str) -> ToggleEntry:
+        """The registration of toggle ``name``.
+
+        Raises:
+            RegistryError: unknown toggle; the message lists the valid ones.
+        """
+        try:
+            return self._toggles[name]
+        except KeyError:
+            valid = ", ".join(repr(n) for n in self.names()) or "none registered"
+            raise RegistryError(f"unknown ablation toggle {name!r}; valid toggles: {valid}") from None
+
+    def __iter__(self) -> Iterator[ToggleEntry]:
+        return (self._toggles[n] for n in self.names())
+
+
+class _ScopedAblations:
+    """The registrar handed to one plugin's ``spatialactor_register_ablations``."""
+
+    def __init__(self, registry: AblationRegistry, plugin: str) -> None:
+        self._registry, self.plugin = registry, plugin
+
+    def add(self, name: str, apply: Toggle, *, paper: str) -> None:
+        """Register a toggle; see :meth:`AblationRegistry.add`."""
+        self._registry.add(name, apply, paper=paper, plugin=self.plugin)
+
+
+def format_validation_error(exc: ValidationError, *, prefix: str = "") -> str:
+    """One line per pydantic error: ``path.to.field: message (got value)``."""
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in ((prefix,) if prefix else ()) + tuple(err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        got = f" (got {err['input']!r})" if "input" in err and not isinstance(err["input"], dict) else ""
+        parts.append(f"{loc or '<root>'}: {msg}{got}")
+    return "; ".join(parts)

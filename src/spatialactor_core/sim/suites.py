@@ -1,0 +1,26 @@
+"""Named task suites: lists of registered task ids (see :mod:`spatialactor_core.sim.tasks`)."""
+
+from __future__ import annotations
+
+__all__ = ["SUITES", "suite_task_ids"]
+
+SUITES: dict[str, list[str]] = {
+    "core": [
+        "SA-PickColorCube-v1",
+        "SA-StackColorCube-v1",
+    ],
+    "smoke": ["SA-PickColorCube-v1"],
+}
+
+
+def suite_task_ids(suite: str) -> list[str]:
+    """Task ids of ``suite``, or of the single task when ``suite`` is a task id itself.
+
+    Raises:
+        ValueError: naming the known suites when ``suite`` is neither.
+    """
+    if suite in SUITES:
+        return list(SUITES[suite])
+    if suite.startswith("SA-"):
+        return [suite]
+    raise ValueError(f"unknown suite {suite!r}; known suites: {sorted(SUITES)} (or a task id 'SA-...-v1')")

@@ -1,0 +1,29 @@
+"""Shared fixtures. Tests never touch the network: sockets are disabled (pytest-socket, see
+pyproject.toml) and the model hubs are switched to offline mode before anything imports them."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
+import pytest  # noqa: E402
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--device", default=os.environ.get("SPATIALACTOR_TEST_DEVICE", "cpu"), help="torch device for tests")
+
+
+@pytest.fixture
+def device(request: pytest.FixtureRequest) -> str:
+    return request.config.getoption("--device")
+
+
+@pytest.fixture(scope="session")
+def catalog():
+    """Every plugin that is installed (built-ins and the three plugin distributions)."""
+    from spatialactor_core import Catalog
+
+    return Catalog.discover()

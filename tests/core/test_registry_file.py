@@ -1,0 +1,163 @@
+"""registry.yaml resolution: inheritance, overrides, toggles, presets, --set, and bad input."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from spatialactor_core import Catalog, ConfigError, RegistryError, config_hash
+
+ROOT = """
+schema: 1
+presets:
+  small:
+    model: {width: 48, heads: 4}
+    kinds:
+      sgm_gate: {mid_channels: 8}
+configs:
+  full:
+    paper: {table: t, row: r}
+    pipeline:
+      semantic: {kind: clip, arch: tiny}
+      geometry: {kind: depth_resnet}
+      depth_expert: {kind: depth_anything_v2, variant: tiny}
+      fusion: {kind: sgm_gate, mid_channels: 32}
+      posenc: {kind: rotary3d}
+      head: {kind: heatmap_se3}
+"""
+
+
+def write(tmp_path: Path, extra: str = "", root: str = ROOT) -> Path:
+    path = tmp_path / "registry.yaml"
+    path.write_text(textwrap.dedent(root) + textwrap.indent(textwrap.dedent(extra), "  "))
+    return path
+
+
+def cat_for(catalog: Catalog, path: Path) -> Catalog:
+    return Catalog(catalog.pm, catalog.report, registry_path=path)
+
+
+def test_base_override_deep_merges_and_kind_change_replaces(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, """
+        child:
+          base: full
+          override:
+            fusion: {mid_channels: 16}
+            posenc: {kind: learned2d}
+            model: {width: 96}
+        grandchild:
+          base: child
+          override:
+            depth_expert: null
+            fusion: {kind: raw_only}
+    """))
+    child = cat.config("child").pipeline
+    assert child.fusion.kind == "sgm_gate" and child.fusion.mid_channels == 16
+    assert child.posenc.kind == "learned2d"
+    assert child.model.width == 96 and child.model.heads == 8
+    grand = cat.config("grandchild").pipeline
+    assert grand.depth_expert is None and grand.fusion.kind == "raw_only"
+    assert grand.model.width == 96
+
+
+def test_toggles_apply_in_order_and_equal_the_explicit_entry(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, """
+        no-sgm: {base: full, ablate: [sgm], paper: {table: t, row: r2}}
+        by-hand:
+          base: full
+          override: {depth_expert: null, fusion: {kind: raw_only}}
+    """))
+    via_cli = cat.resolve("full", ablate=["sgm"])
+    assert via_cli.hash == cat.resolve("no-sgm").hash == cat.resolve("by-hand").hash
+    assert via_cli.toggles == ("sgm",)
+    assert cat.resolve("full").hash != via_cli.hash
+
+
+def test_preset_then_sets(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path))
+    res = cat.resolve("full", preset="small", sets=["fusion.mid_channels=4", "train.steps=7", "model.heads=2"])
+    p = res.config.pipeline
+    assert (p.model.width, p.model.heads, p.fusion.mid_channels) == (48, 2, 4)
+    assert res.config.train.steps == 7
+    with pytest.raises(RegistryError, match="unknown preset 'huge'"):
+        cat.resolve("full", preset="huge")
+
+
+def test_hash_is_stable_and_tracks_content(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path))
+    a, b = cat.config("full"), cat.config("full")
+    assert config_hash(a) == config_hash(b) and len(config_hash(a)) == 12
+    assert config_hash(a) != config_hash(cat.config("full", sets=["train.seed=1"]))
+
+
+def test_unknown_kind_lists_valid_ones(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "bad: {base: full, override: {fusion: {kind: sgm_gat}}}\n"))
+    with pytest.raises(RegistryError) as exc:
+        cat.config("bad")
+    msg = str(exc.value)
+    assert "'sgm_gat'" in msg and "'sgm_gate'" in msg and "'raw_only'" in msg and "registry.yaml" in msg
+
+
+def test_unknown_field_names_its_path_and_line(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "\nbad:\n  base: full\n  override: {fusion: {mid_chanels: 3}}\n"))
+    with pytest.raises(ConfigError) as exc:
+        cat.config("bad")
+    msg = str(exc.value)
+    assert "fusion.mid_chanels: unknown field" in msg
+    line = next(i for i, l in enumerate((tmp_path / "registry.yaml").read_text().splitlines(), 1) if l.strip() == "bad:")
+    assert f"registry.yaml:{line}:" in msg
+
+
+def test_mistyped_value_names_its_path(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path))
+    with pytest.raises(ConfigError, match=r"model\.width.*'wide'"):
+        cat.config("full", sets=["model.width=wide"])
+
+
+def test_malformed_yaml_names_file_and_line(catalog, tmp_path):
+    path = tmp_path / "registry.yaml"
+    path.write_text("schema: 1\nconfigs:\n  a: {base: [b\n  c: 1\n")
+    with pytest.raises(ConfigError, match=r"registry\.yaml:\d+: malformed YAML"):
+        cat_for(catalog, path).entries()
+
+
+def test_inheritance_cycle_is_spelled_out(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "a: {base: b}\nb: {base: c}\nc: {base: a}\n"))
+    with pytest.raises(RegistryError, match="inheritance cycle: a -> b -> c -> a"):
+        cat.config("a")
+
+
+def test_unknown_base_and_entry_and_toggle(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "orphan: {base: nobody}\n"))
+    with pytest.raises(RegistryError, match="unknown base 'nobody'"):
+        cat.config("orphan")
+    with pytest.raises(RegistryError, match="unknown registry entry 'nope'.*full"):
+        cat.config("nope")
+    with pytest.raises(RegistryError, match="unknown ablation toggle 'sgn'.*'sgm'"):
+        cat.config("full", ablate=["sgn"])
+
+
+def test_cross_slot_requirement(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "gateless: {base: full, override: {depth_expert: null}}\n"))
+    with pytest.raises(ConfigError, match="fusion: kind 'sgm_gate' requires the 'depth_expert' slot"):
+        cat.config("gateless")
+
+
+def test_entry_with_unknown_key(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, "odd: {base: full, overide: {}}\n"))
+    with pytest.raises(ConfigError, match="unknown key\\(s\\) overide"):
+        cat.entries()
+
+
+def test_replace_and_tiny_compose(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path))
+    cfg = cat.config("full")
+    new = cat.replace(cfg, fusion=cat.tiny("fusion", "raw_only"), depth_expert=None)
+    assert new.pipeline.fusion.kind == "raw_only" and new.pipeline.depth_expert is None
+    assert cfg.pipeline.fusion.kind == "sgm_gate"  # the original is untouched
+    with pytest.raises(ConfigError, match="requires the 'depth_expert'"):
+        cat.replace(cfg, depth_expert=None)
+    with pytest.raises(ConfigError, match="unknown slot"):
+        cat.replace(cfg, decoder=None)
