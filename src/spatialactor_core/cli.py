@@ -11,13 +11,15 @@ from typing import Any
 import yaml
 
 from .errors import SpatialActorError
+from .training.cli import add_resolution_args
 
 __all__ = ["main"]
 
 EXIT_ERROR = 2
 
 
-def _catalog(args: argparse.Namespace) -> Any:
+def catalog_from_args(args: argparse.Namespace) -> Any:
+    """The Catalog for the global options (``--no-plugin``, ``--strict``, ``--registry``)."""
     from .catalog import Catalog
 
     cat = Catalog.discover(blocked=args.no_plugin, strict=args.strict, registry_path=args.registry)
@@ -30,7 +32,7 @@ def _catalog(args: argparse.Namespace) -> Any:
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
-    cat = _catalog(args)
+    cat = catalog_from_args(args)
     print("plugins:")
     for info in cat.report.loaded:
         print(f"  {info.name:<16} {info.distribution} {info.version}  ({info.module})")
@@ -54,7 +56,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
 
 
 def cmd_registry_list(args: argparse.Namespace) -> int:
-    cat = _catalog(args)
+    cat = catalog_from_args(args)
     rf = cat.registry_file
     for name in cat.entries():
         entry = rf.entries[name]
@@ -75,7 +77,7 @@ def _dump(resolved: Any) -> str:
 
 
 def cmd_registry_show(args: argparse.Namespace) -> int:
-    cat = _catalog(args)
+    cat = catalog_from_args(args)
     resolved = cat.resolve(args.name, preset=args.preset, sets=args.set)
     if args.json:
         print(json.dumps({"name": resolved.name, "hash": resolved.hash, "config": resolved.config.model_dump(mode="json")}, indent=2))
@@ -107,7 +109,7 @@ def config_diff(before: Any, after: Any) -> list[str]:
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
-    cat = _catalog(args)
+    cat = catalog_from_args(args)
     if not args.disable:
         raise SpatialActorError("ablate: give at least one --disable TOGGLE; toggles: " + ", ".join(cat.ablations.names()))
     base = cat.resolve(args.name, preset=args.preset, sets=args.set)
@@ -149,7 +151,7 @@ def cmd_fields(args: argparse.Namespace) -> int:
             raise SpatialActorError(
                 f"fields: expected one of {', '.join(sections)} or SLOT.KIND (e.g. fusion.sgm_gate), got {args.target!r}"
             )
-        cls = _catalog(args).components.entry(slot, kind).config_cls
+        cls = catalog_from_args(args).components.entry(slot, kind).config_cls
     print(f"{args.target} ({cls.__name__}):")
     for name, field in cls.model_fields.items():
         default = field.default if field.default is not None or not field.is_required() else "<required>"
@@ -158,18 +160,6 @@ def cmd_fields(args: argparse.Namespace) -> int:
 
 
 # -- parser ------------------------------------------------------------------------------------
-
-SET_HELP = (
-    "Override one field after resolution: PATH=VALUE (YAML value). A path starting with a slot or "
-    "'model' is relative to the pipeline, e.g. fusion.mid_channels=64, model.width=96, train.steps=100. "
-    "List the fields with `spatialactor fields model|data|train|eval|SLOT.KIND`."
-)
-
-
-def _add_resolution_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", default="paper", help="Model-size preset: 'paper' (as written) or one from registry.yaml, e.g. 'tiny'.")
-    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -192,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = reg_sub.add_parser("show", help="The resolved config of an entry (YAML) and its hash.")
     p.add_argument("name", help="Registry entry.")
     p.add_argument("--json", action="store_true", help="Print JSON instead of YAML.")
-    _add_resolution_args(p)
+    add_resolution_args(p)
     p.set_defaults(func=cmd_registry_show)
 
     p = sub.add_parser(
@@ -204,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="Registry entry to ablate.")
     p.add_argument("--disable", action="append", default=[], metavar="TOGGLE", help="Ablation toggle (repeatable).")
     p.add_argument("--dry-run", action="store_true", help="Print the resolved ablated config and the diff; run nothing.")
-    _add_resolution_args(p)
+    add_resolution_args(p)
     p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("fields", help="Describe the fields of model/data/train/eval or of a kind (SLOT.KIND).")
@@ -219,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _extra_subcommands() -> list[Callable[[Any], None]]:
     """Subcommands that live beside their subsystem (simulation, training)."""
     from .sim.cli import add_subcommands as sim_commands
+    from .training.cli import add_subcommands as train_commands
 
-    return [sim_commands]
+    return [sim_commands, train_commands]
 
 
 def _path(text: str) -> Any:

@@ -1,0 +1,90 @@
+"""The paper's SE(3) augmentation: one random rigid motion of the scene per sample.
+
+The motion (a yaw about the vertical axis through the workspace centre, then a translation) is
+applied to the world frame: each camera's ``cam_to_world`` is premultiplied by it and the target
+pose is moved with it. Images and depth maps are unchanged, so the point cloud each pixel
+unprojects to moves exactly as the target does, and features of frozen image encoders can be
+cached across augmentations. Proprioception (joint positions, gripper) is left as it is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import torch
+from jaxtyping import Float
+from torch import Tensor
+
+from ..interfaces.types import Observation
+from ..rotation import matrix_to_quat, quat_to_matrix
+
+__all__ = ["SE3Augmentation", "random_scene_motion"]
+
+
+def random_scene_motion(
+    batch: int,
+    *,
+    max_translation: float,
+    max_yaw_deg: float,
+    centre: Float[Tensor, "3"],
+    generator: torch.Generator,
+) -> Float[Tensor, "B 4 4"]:
+    """Homogeneous motions ``T = Trans(c + t) @ Rz(yaw) @ Trans(-c)`` with uniform ``t`` and ``yaw``."""
+    t = (torch.rand(batch, 3, generator=generator) * 2 - 1) * max_translation  # (B, 3)
+    yaw = (torch.rand(batch, generator=generator) * 2 - 1) * math.radians(max_yaw_deg)  # (B,)
+    c, s = yaw.cos(), yaw.sin()
+    rot = torch.zeros(batch, 3, 3)
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    motion = torch.eye(4).repeat(batch, 1, 1)  # (B, 4, 4)
+    motion[:, :3, :3] = rot
+    motion[:, :3, 3] = centre + t - torch.einsum("bij,j->bi", rot, centre)
+    return motion
+
+
+@dataclass(frozen=True)
+class SE3Augmentation:
+    """Random scene motions that keep the target inside the workspace bounds.
+
+    Args:
+        max_translation: largest absolute translation per axis, metres (paper: 0.125).
+        max_yaw_deg: largest absolute yaw, degrees (paper: 45).
+        bounds: workspace ``(min xyz, max xyz)``; the yaw turns about its centre, and a motion that
+            would move the target outside is redrawn (up to ``tries`` times, else identity).
+    """
+
+    max_translation: float
+    max_yaw_deg: float
+    bounds: tuple[tuple[float, float, float], tuple[float, float, float]]
+    tries: int = 10
+
+    def __call__(
+        self,
+        obs: Observation,
+        target_xyz: Float[Tensor, "B 3"],
+        target_quat: Float[Tensor, "B 4"],
+        generator: torch.Generator,
+    ) -> tuple[Observation, Float[Tensor, "B 3"], Float[Tensor, "B 4"]]:
+        """Apply one motion per sample to cameras and targets."""
+        b = target_xyz.shape[0]
+        lo, hi = torch.tensor(self.bounds[0]), torch.tensor(self.bounds[1])
+        centre = (lo + hi) / 2
+        motion = torch.eye(4).repeat(b, 1, 1)  # (B, 4, 4)
+        pending = torch.ones(b, dtype=torch.bool)
+        xyz_cpu = target_xyz.detach().cpu().float()
+        for _ in range(self.tries):
+            if not pending.any():
+                break
+            draw = random_scene_motion(
+                b, max_translation=self.max_translation, max_yaw_deg=self.max_yaw_deg, centre=centre, generator=generator
+            )
+            moved = torch.einsum("bij,bj->bi", draw[:, :3, :3], xyz_cpu) + draw[:, :3, 3]  # (B, 3)
+            ok = pending & ((moved >= lo) & (moved <= hi)).all(dim=-1)
+            motion[ok] = draw[ok]
+            pending &= ~ok
+        motion = motion.to(target_xyz)
+        rot, trans = motion[:, :3, :3], motion[:, :3, 3]
+        new_xyz = torch.einsum("bij,bj->bi", rot, target_xyz) + trans  # (B, 3)
+        new_quat = matrix_to_quat(rot @ quat_to_matrix(target_quat))  # (B, 4)
+        cams = torch.einsum("bij,bvjk->bvik", motion, obs.cam_to_world)  # (B, V, 4, 4)
+        return replace(obs, cam_to_world=cams), new_xyz, new_quat

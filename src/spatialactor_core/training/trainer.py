@@ -1,0 +1,249 @@
+"""The training loop: LAMB, warm-up + cosine decay, SE(3) augmentation, noise, checkpoints, DDP.
+
+Every random draw of step ``k`` (batch indices, noise, augmentation, dropout) comes from a
+generator seeded by ``(seed, k)``, so a run resumed from a checkpoint continues exactly as the
+uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from ..catalog import Catalog, Resolved
+from ..config.base import config_hash
+from ..errors import ConfigError, SpatialActorError
+from .augment import SE3Augmentation
+from .checkpoints import latest_checkpoint, load_training_state, save_training_state
+from .targets import make_target
+
+__all__ = ["TrainResult", "TrainingError", "run_dir_for", "train"]
+
+
+class TrainingError(SpatialActorError):
+    """Training cannot continue (a non-finite loss, a config mismatch on resume)."""
+
+
+@dataclass
+class TrainResult:
+    """Where a run lives and how it ended."""
+
+    run_dir: Path
+    checkpoint: Path
+    steps: int
+    losses: list[dict[str, float]] = field(default_factory=list)
+    mlflow_run_id: str | None = None
+    reused: bool = False
+
+
+def run_dir_for(runs_dir: Path, resolved: Resolved) -> Path:
+    """``<runs_dir>/<entry>-<config hash>``: one directory per distinct resolved config."""
+    return Path(runs_dir) / f"{resolved.name}-{resolved.hash}"
+
+
+def _step_generator(seed: int, step: int) -> torch.Generator:
+    return torch.Generator().manual_seed((seed * 1_000_003 + step) % (2**63 - 1))
+
+
+class _LossModule(nn.Module):
+    """Wraps the policy so that DDP sees the loss computation as its forward."""
+
+    def __init__(self, policy: nn.Module) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, obs: Any, target: Any) -> dict[str, torch.Tensor]:
+        return self.policy.loss(obs, target)
+
+
+def _distributed() -> tuple[int, int]:
+    """``(rank, world size)``; initialises the process group under ``torchrun``."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world
+
+
+def train(
+    catalog: Catalog,
+    resolved: Resolved,
+    *,
+    data_dir: Path,
+    runs_dir: Path,
+    resume: bool = False,
+    tracking_uri: str | None = None,
+    device: str | None = None,
+    progress: bool = True,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train the resolved experiment on the demonstrations in ``data_dir``.
+
+    A run directory that already holds a finished run of the same config is re-used as it is; one
+    that holds an unfinished run needs ``resume=True`` (nothing is ever overwritten).
+
+    Raises:
+        ConfigError: an existing run without ``resume``, or a config hash that differs on resume.
+        TrainingError: a non-finite loss (the step and the loss terms are named).
+        DatasetError: a missing or empty dataset.
+    """
+    from ..data.dataset import KeyframeDataset, collate
+    from ..data.noise import apply_noise, noise_spec
+
+    cfg = resolved.config
+    tcfg = cfg.train
+    rank, world = _distributed()
+    if tcfg.batch_size % world:
+        raise ConfigError(f"train.batch_size={tcfg.batch_size} is not divisible by the {world} processes")
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if world > 1 and dev.type == "cuda":
+        dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    run_dir = run_dir_for(runs_dir, resolved)
+    ckpt = latest_checkpoint(run_dir)
+    start_step, state = 0, {}
+    if ckpt is not None:
+        _, _, state = load_training_state(ckpt)
+        if state.get("config_hash") != resolved.hash:
+            raise ConfigError(
+                f"{run_dir}: checkpoint has config hash {state.get('config_hash')}, this config is {resolved.hash}"
+            )
+        if state["step"] >= tcfg.steps:
+            return TrainResult(run_dir, ckpt, state["step"], state.get("losses", []), state.get("mlflow_run_id"), True)
+        if not resume:
+            raise ConfigError(f"{run_dir}: an unfinished run exists at step {state['step']}; pass --resume to continue it")
+        start_step = state["step"]
+
+    dataset = KeyframeDataset(data_dir, tasks=cfg.data.tasks, demos_per_task=cfg.data.demos_per_task)
+    torch.manual_seed(tcfg.seed)
+    policy = catalog.build(cfg).to(dev)
+    params = [p for p in policy.parameters() if p.requires_grad]
+    from timm.optim import Lamb
+    from timm.scheduler import CosineLRScheduler
+
+    lr = tcfg.lr * tcfg.batch_size / tcfg.lr_reference_batch
+    optimizer = Lamb(params, lr=lr, weight_decay=tcfg.weight_decay)
+    schedule = CosineLRScheduler(
+        optimizer, t_initial=tcfg.steps, warmup_t=tcfg.warmup_steps, warmup_lr_init=lr * 1e-2,
+        lr_min=lr * 1e-2, t_in_epochs=False,
+    )  # fmt: skip
+    if ckpt is not None:
+        model_tensors, opt_state, _ = load_training_state(ckpt)
+        policy.load_state_dict(model_tensors)
+        optimizer.load_state_dict(opt_state)
+    module: nn.Module = _LossModule(policy)
+    if world > 1:
+        module = nn.parallel.DistributedDataParallel(module, device_ids=[dev.index] if dev.type == "cuda" else None)
+
+    from ..tracking import Tracker, default_tracking_uri
+
+    tracker = Tracker(
+        experiment="spatialactor",
+        run_name=run_dir.name,
+        tracking_uri=tracking_uri or default_tracking_uri(runs_dir),
+        tags={"config_name": resolved.name, "ablations": ",".join(resolved.toggles), "config_hash": resolved.hash,
+              "preset": resolved.preset},
+        run_id=state.get("mlflow_run_id"),
+        enabled=rank == 0,
+    )  # fmt: skip
+    if rank == 0:
+        tracker.log_params(_flat_params(cfg.model_dump(mode="json")))
+        if ckpt is None:
+            tracker.log_dict(cfg.model_dump(mode="json"), "config.json")
+            tracker.log_dict(_plugin_versions(catalog), "plugins.json")
+
+    augment = SE3Augmentation(tcfg.aug_translation, tcfg.aug_yaw_deg, cfg.pipeline.model.workspace_bounds)
+    noise = noise_spec(tcfg.noise)
+    rot_bins = policy.rot_bins
+    use_amp = tcfg.amp and dev.type == "cuda"
+    losses: list[dict[str, float]] = list(state.get("losses", []))
+    local_batch = tcfg.batch_size // world
+    bar = _progress(progress and rank == 0, start_step, tcfg.steps)
+    last_ckpt_time = time.monotonic()
+    module.train()
+    for step in range(start_step, tcfg.steps):
+        gen = _step_generator(tcfg.seed, step)
+        index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
+        obs, tgt = collate([dataset[int(i)] for i in index])
+        if noise is not None:
+            obs = apply_noise(obs, noise, gen)
+        obs, xyz, quat = augment(obs, tgt["target_xyz"], tgt["target_quat"], gen)
+        target = make_target(xyz, quat, tgt, rot_bins)
+        obs, target = obs.to(dev), _target_to(target, dev)
+        torch.manual_seed(tcfg.seed * 1_000_003 + step)
+        schedule.step_update(step)
+        with torch.autocast(dev.type, enabled=use_amp, dtype=torch.bfloat16):
+            terms = module(obs, target)
+        total = terms["total"]
+        if not torch.isfinite(total):
+            raise TrainingError(
+                f"non-finite loss at step {step}: "
+                + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
+                + f"; last checkpoint: {latest_checkpoint(run_dir)}"
+            )
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+        optimizer.step()
+        record = {k: float(v.detach()) for k, v in terms.items()}
+        record["grad_norm"] = float(grad_norm)
+        record["lr"] = optimizer.param_groups[0]["lr"]
+        losses.append({"step": step + 1, **record})
+        if rank == 0:
+            tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
+            bar.set_postfix(loss=f"{record['total']:.3f}")
+            bar.update(1)
+        if on_step is not None:
+            on_step(step + 1, record)
+        done = step + 1 == tcfg.steps
+        if rank == 0 and (done or (step + 1) % tcfg.checkpoint_every == 0 or time.monotonic() - last_ckpt_time > 300):
+            ckpt = save_training_state(
+                run_dir, step + 1, policy.state_dict(), optimizer,
+                {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
+                 "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
+                 "pipeline_hash": config_hash(cfg.pipeline)},
+            )  # fmt: skip
+            last_ckpt_time = time.monotonic()
+    bar.close()
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+    final = latest_checkpoint(run_dir)
+    if rank == 0:
+        tracker.finish()
+    return TrainResult(run_dir, final, tcfg.steps, losses, tracker.run_id)
+
+
+def _target_to(target: Any, dev: torch.device) -> Any:
+    from dataclasses import fields, replace
+
+    return replace(target, **{f.name: getattr(target, f.name).to(dev) for f in fields(target)})
+
+
+def _flat_params(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(_flat_params(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: data}
+
+
+def _plugin_versions(catalog: Catalog) -> list[dict[str, str]]:
+    return [{"name": i.name, "distribution": i.distribution, "version": i.version} for i in catalog.report.loaded]
+
+
+def _progress(enabled: bool, start: int, total: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=start, disable=not enabled, desc="train", unit="step", dynamic_ncols=True)
