@@ -209,9 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _extra_subcommands() -> list[Callable[[Any], None]]:
     """Subcommands that live beside their subsystem (simulation, training)."""
     from .sim.cli import add_subcommands as sim_commands
+    from .quickstart import add_subcommands as quickstart_commands
     from .training.cli import add_subcommands as train_commands
 
-    return [sim_commands, train_commands]
+    return [sim_commands, train_commands, quickstart_commands]
 
 
 def _path(text: str) -> Any:

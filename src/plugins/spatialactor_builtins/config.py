@@ -26,16 +26,24 @@ __all__ = [
     "Learned2DConfig",
     "NoPositionEncodingConfig",
     "RawOnlyFusionConfig",
+    "ResNetGeometryFields",
     "Rotary3DConfig",
     "SGMGateConfig",
 ]
 
 NormKind = Literal["batch", "group", "frozen_batch"]
+TINY_RESNET = (10, (16, 32, 64, 128), 8)  # depth, stage channels, stem width of variant="tiny"
 
 
 class ResNetGeometryFields(GeometryEncoderConfig):
     """Fields shared by the timm-ResNet geometry encoders (not a kind by itself)."""
 
+    variant: Literal["standard", "tiny"] = Field(
+        "standard",
+        description="standard: timm resnet{depth} with the given channels/stem_width; tiny: the CPU-scale "
+        "backbone (resnet10t layout, one block per stage, channels 16-32-64-128, 8-channel stem), which "
+        "ignores depth, channels and stem_width.",
+    )
     depth: Literal[10, 14, 18, 26, 34, 50, 101] = Field(
         50, description="ResNet depth: 10/14 are timm's resnet10t/resnet14t, others resnet{depth}."
     )
@@ -52,6 +60,12 @@ class ResNetGeometryFields(GeometryEncoderConfig):
     groups: PositiveInt = Field(8, description="GroupNorm groups (norm='group' only); must divide every width.")
     max_depth: PositiveFloat = Field(2.0, description="Depth (m) mapped to 1.0; depth is divided by it.")
 
+    def backbone(self) -> tuple[int, tuple[int, int, int, int] | None, int | None]:
+        """The effective ``(depth, channels, stem_width)`` after applying ``variant``."""
+        if self.variant == "tiny":
+            return TINY_RESNET
+        return self.depth, self.channels, self.stem_width
+
     @model_validator(mode="after")
     def _check_indices(self) -> ResNetGeometryFields:
         idx = self.out_indices
@@ -67,8 +81,8 @@ class DepthResNetConfig(ResNetGeometryFields):
 
     @classmethod
     def tiny(cls) -> DepthResNetConfig:
-        """resnet10t with 16..128 channels, strides 4 and 8 (two levels, like tiny depth experts)."""
-        return cls(depth=10, channels=(16, 32, 64, 128), stem_width=8, out_indices=(1, 2))
+        """The tiny variant at strides 4 and 8 (two levels, like the tiny depth experts)."""
+        return cls(variant="tiny", out_indices=(1, 2))
 
 
 class EntangledEncoderConfig(ResNetGeometryFields):
@@ -82,8 +96,8 @@ class EntangledEncoderConfig(ResNetGeometryFields):
 
     @classmethod
     def tiny(cls) -> EntangledEncoderConfig:
-        """resnet10t with 16..128 channels, strides 4 and 8."""
-        return cls(depth=10, channels=(16, 32, 64, 128), stem_width=8, out_indices=(1, 2))
+        """The tiny variant at strides 4 and 8."""
+        return cls(variant="tiny", out_indices=(1, 2))
 
 
 class SGMGateConfig(FusionConfig):

@@ -35,11 +35,12 @@ def timm_feature_resnet(
         ValueError: ``norm='group'`` with a width that ``groups`` does not divide.
         WeightsError: ``weights_dir`` holds no timm checkpoint.
     """
+    depth, channels, stem_width = cfg.backbone()
     kwargs: dict[str, object] = {}
-    if cfg.channels is not None:
-        kwargs["channels"] = cfg.channels
-    if cfg.stem_width is not None:
-        kwargs["stem_width"] = cfg.stem_width
+    if channels is not None:
+        kwargs["channels"] = channels
+    if stem_width is not None:
+        kwargs["stem_width"] = stem_width
     if cfg.norm == "group":
         kwargs["norm_layer"] = partial(GroupNorm, num_groups=cfg.groups)
     if weights_dir is not None:
@@ -49,7 +50,7 @@ def timm_feature_resnet(
         kwargs["pretrained_cfg_overlay"] = {"file": str(file)}
     try:
         model = timm.create_model(
-            TIMM_RESNETS[cfg.depth],
+            TIMM_RESNETS[depth],
             pretrained=weights_dir is not None,
             in_chans=in_chans,
             features_only=True,
@@ -57,7 +58,7 @@ def timm_feature_resnet(
             **kwargs,
         )
     except (ValueError, AssertionError) as exc:  # GroupNorm raises when groups do not divide channels
-        raise ValueError(f"{owner}: cannot build resnet depth={cfg.depth} with norm={cfg.norm!r}: {exc}") from exc
+        raise ValueError(f"{owner}: cannot build resnet depth={depth} with norm={cfg.norm!r}: {exc}") from exc
     if cfg.norm == "frozen_batch":
         model = freeze_batch_norm_2d(model)
     return model

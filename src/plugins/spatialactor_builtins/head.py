@@ -65,9 +65,12 @@ def _in_frame(uv: Float[Tensor, "*B 2"], in_front: Bool[Tensor, "*B"], hw: tuple
 class HeatmapSE3Head(ActionHead):
     """Per-view heatmaps -> 3D translation; rotation bins and flags from features at the point.
 
+    Rotation, gripper and collision: per view, the features sampled at the point's projection and
+    the globally max-pooled features go through a shared layer; max and mean over views feed the
+    MLP, so one head serves any number of views (single-view ablation, camera dropout).
+
     Args:
         width: token width ``D``.
-        views: number of views ``V`` the MLP is sized for.
         token_stride: ConvexUp factor (token grid -> image).
         bounds: workspace ``(min xyz, max xyz)`` the translation grid spans.
         cfg: the remaining head settings.
@@ -76,18 +79,16 @@ class HeatmapSE3Head(ActionHead):
     def __init__(
         self,
         width: int,
-        views: int,
         token_stride: int,
         bounds: tuple[tuple[float, float, float], tuple[float, float, float]],
         cfg: HeatmapSE3Config,
     ) -> None:
         super().__init__()
-        self.views, self.cfg = views, cfg
+        self.cfg = cfg
         self.up = ConvexUp(width, cfg.up_hidden, 1, token_stride, cfg.mask_scale)
+        self.per_view = nn.Sequential(nn.Linear(2 * width, cfg.mlp_hidden), nn.ReLU(inplace=True))
         self.mlp = nn.Sequential(
-            nn.Linear(2 * views * width, cfg.mlp_hidden),
-            nn.ReLU(inplace=True),
-            nn.Linear(cfg.mlp_hidden, cfg.mlp_hidden),
+            nn.Linear(2 * cfg.mlp_hidden, cfg.mlp_hidden),
             nn.ReLU(inplace=True),
             nn.Linear(cfg.mlp_hidden, 3 * cfg.rot_bins + 4),
         )
@@ -104,9 +105,7 @@ class HeatmapSE3Head(ActionHead):
         obs: Observation,
         target_xyz: Float[Tensor, "B 3"] | None = None,
     ) -> HeadOutput:
-        b, v = tokens.shape[:2]
-        if v != self.views:
-            raise ValueError(f"head.heatmap_se3: built for {self.views} views (model.views), got {v}")
+        b = tokens.shape[0]
         feat = rearrange(tokens, "b v d h w -> (b v) d h w")  # (B*V, D, h, w)
         heat = rearrange(self.up(feat), "(b v) 1 h w -> b v h w", b=b)  # (B, V, H, W)
         with torch.no_grad():
@@ -114,8 +113,8 @@ class HeatmapSE3Head(ActionHead):
         point = xyz if target_xyz is None else target_xyz
         local = self.sample(feat, point, obs)  # (B, V, D)
         pooled = rearrange(feat.amax(dim=(-2, -1)), "(b v) d -> b v d", b=b)  # (B, V, D)
-        x = torch.cat([rearrange(local, "b v d -> b (v d)"), rearrange(pooled, "b v d -> b (v d)")], dim=-1)
-        out = self.mlp(x)  # (B, 3K + 4)
+        per_view = self.per_view(torch.cat([local, pooled], dim=-1))  # (B, V, hidden)
+        out = self.mlp(torch.cat([per_view.amax(dim=1), per_view.mean(dim=1)], dim=-1))  # (B, 3K + 4)
         k = self.cfg.rot_bins
         return HeadOutput(
             heatmap_logits=heat,
@@ -197,6 +196,6 @@ class HeatmapSE3Head(ActionHead):
 
 
 def build_heatmap_se3(cfg: HeatmapSE3Config, ctx: BuildContext) -> HeatmapSE3Head:
-    """Build ``head.heatmap_se3`` for ``len(model.views)`` views over ``model.workspace_bounds``."""
+    """Build ``head.heatmap_se3`` over ``model.workspace_bounds``."""
     m = ctx.model
-    return HeatmapSE3Head(m.width, len(m.views), m.token_stride, m.workspace_bounds, cfg)
+    return HeatmapSE3Head(m.width, m.token_stride, m.workspace_bounds, cfg)

@@ -54,7 +54,7 @@ class StepLog(gym.Wrapper):
         super().__init__(env)
         self.log = EpisodeLog()
         self.success_once = False
-        self.frame_hook = None  # optional callable(env) run after every step (video frames)
+        self.frame_hook = None  # optional callable(StepLog) run after every step (video frames)
 
     def _record(self, action, info: dict) -> None:
         base = self.env.unwrapped
@@ -86,5 +86,5 @@ class StepLog(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._record(action, info)
         if self.frame_hook is not None:
-            self.frame_hook(self.env)
+            self.frame_hook(self)
         return obs, reward, terminated, truncated, info

@@ -2,7 +2,7 @@
 
 Layout of a run directory::
 
-    checkpoints/step-000500/{model.safetensors, config.json, optimizer.safetensors, state.json}
+    checkpoints/step-0000500/{model.safetensors, config.json, optimizer.safetensors, state.json}
     checkpoints/latest          # name of the newest complete checkpoint
 
 A checkpoint directory is written under a temporary name and renamed when complete, and
@@ -22,6 +22,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from ..checkpoint import save_policy
 from ..errors import WeightsError
 
 __all__ = ["latest_checkpoint", "load_training_state", "save_training_state"]
@@ -53,18 +54,22 @@ def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any])
 def save_training_state(
     run_dir: Path,
     step: int,
-    model_tensors: dict[str, torch.Tensor],
+    policy: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
     state: dict[str, Any],
 ) -> Path:
-    """Write checkpoint ``step`` and point ``latest`` at it; keep the newest ``KEEP`` checkpoints."""
+    """Write checkpoint ``step`` and point ``latest`` at it; keep the newest ``KEEP`` checkpoints.
+
+    The model part is a policy checkpoint (:func:`~spatialactor_core.checkpoint.save_policy`), so
+    every training checkpoint can be evaluated directly.
+    """
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = f"step-{step:07d}"
     final, tmp = root / name, root / f".{name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    save_file({k: v.detach().cpu().contiguous() for k, v in model_tensors.items()}, str(tmp / "model.safetensors"))
+    save_policy(policy, tmp)
     opt_tensors, opt_meta = _flatten_optimizer(optimizer.state_dict())
     save_file(opt_tensors, str(tmp / "optimizer.safetensors"))
     (tmp / "state.json").write_text(json.dumps({**state, "step": step, "optimizer": opt_meta}, indent=1))
@@ -88,16 +93,16 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return path if path.is_dir() else None
 
 
-def load_training_state(ckpt: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any], dict[str, Any]]:
-    """``(model tensors, optimizer state dict, state)`` of a checkpoint directory.
+def load_training_state(ckpt: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(optimizer state dict, state)`` of a checkpoint directory; the model part loads with
+    :func:`~spatialactor_core.checkpoint.load_policy_weights`.
 
     Raises:
         WeightsError: a file is missing or corrupt (the path is named).
     """
     try:
-        model = load_file(str(ckpt / "model.safetensors"))
         opt_tensors = load_file(str(ckpt / "optimizer.safetensors"))
         state = json.loads((ckpt / "state.json").read_text())
     except (OSError, SafetensorError, json.JSONDecodeError, ValueError) as exc:
         raise WeightsError(f"{ckpt}: corrupt or incomplete checkpoint: {exc}") from None
-    return model, _unflatten_optimizer(opt_tensors, state.pop("optimizer")), state
+    return _unflatten_optimizer(opt_tensors, state.pop("optimizer")), state

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from ..catalog import Catalog, Resolved
+from ..checkpoint import load_policy_weights
 from ..config.base import config_hash
 from ..errors import ConfigError, SpatialActorError
 from .augment import SE3Augmentation
@@ -112,7 +113,7 @@ def train(
     ckpt = latest_checkpoint(run_dir)
     start_step, state = 0, {}
     if ckpt is not None:
-        _, _, state = load_training_state(ckpt)
+        _, state = load_training_state(ckpt)
         if state.get("config_hash") != resolved.hash:
             raise ConfigError(
                 f"{run_dir}: checkpoint has config hash {state.get('config_hash')}, this config is {resolved.hash}"
@@ -123,7 +124,9 @@ def train(
             raise ConfigError(f"{run_dir}: an unfinished run exists at step {state['step']}; pass --resume to continue it")
         start_step = state["step"]
 
-    dataset = KeyframeDataset(data_dir, tasks=cfg.data.tasks, demos_per_task=cfg.data.demos_per_task)
+    dataset = KeyframeDataset(
+        data_dir, tasks=list(cfg.data.tasks) if cfg.data.tasks else None, demos_per_task=cfg.data.demos_per_task
+    )
     torch.manual_seed(tcfg.seed)
     policy = catalog.build(cfg).to(dev)
     params = [p for p in policy.parameters() if p.requires_grad]
@@ -137,8 +140,8 @@ def train(
         lr_min=lr * 1e-2, t_in_epochs=False,
     )  # fmt: skip
     if ckpt is not None:
-        model_tensors, opt_state, _ = load_training_state(ckpt)
-        policy.load_state_dict(model_tensors)
+        opt_state, _ = load_training_state(ckpt)
+        load_policy_weights(policy, ckpt)
         optimizer.load_state_dict(opt_state)
     module: nn.Module = _LossModule(policy)
     if world > 1:
@@ -176,7 +179,7 @@ def train(
         obs, tgt = collate([dataset[int(i)] for i in index])
         if noise is not None:
             obs = apply_noise(obs, noise, gen)
-        obs, xyz, quat = augment(obs, tgt["target_xyz"], tgt["target_quat"], gen)
+        obs, xyz, quat = augment(obs, tgt["xyz"], tgt["quat"], gen)
         target = make_target(xyz, quat, tgt, rot_bins)
         obs, target = obs.to(dev), _target_to(target, dev)
         torch.manual_seed(tcfg.seed * 1_000_003 + step)
@@ -207,7 +210,7 @@ def train(
         done = step + 1 == tcfg.steps
         if rank == 0 and (done or (step + 1) % tcfg.checkpoint_every == 0 or time.monotonic() - last_ckpt_time > 300):
             ckpt = save_training_state(
-                run_dir, step + 1, policy.state_dict(), optimizer,
+                run_dir, step + 1, policy, optimizer,
                 {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
                  "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
                  "pipeline_hash": config_hash(cfg.pipeline)},

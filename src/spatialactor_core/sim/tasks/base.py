@@ -195,7 +195,7 @@ class LanguageTaskMixin:
 
     # ------------------------------------------------------------------ helpers
     def scene_actors(self) -> list:
-        """Dynamic task objects (used for keyframe contact rules and planner collisions)."""
+        """Dynamic task objects, fixed order and number per env (keyframe contact rule, planner collisions)."""
         raise NotImplementedError
 
     def _ints(self, key: str) -> list[int]:

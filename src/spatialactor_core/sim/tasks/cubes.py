@@ -54,29 +54,36 @@ class PickColorCubeEnv(TableTask):
                 self._set_pose(self.cubes[slot], np.array([xy[0], xy[1], h]), yaw=rng.uniform(0, np.pi / 2))
             else:
                 self._park(self.cubes[slot], slot, h)
-        self._task_vars["active_slots"] = np.array(slots[:n], dtype=np.float64)
-        self._task_vars["colours"] = np.array(colours, dtype=np.float64)
+        # Fixed-size task state (ManiSkill's recorder stacks states over time): all slots in role
+        # order (target first), the number in use, and their colours (-1 for parked slots).
+        self._task_vars["slots"] = np.array(slots, dtype=np.float64)
+        self._task_vars["num_active"] = np.array([n], dtype=np.float64)
+        self._task_vars["colours"] = np.array(colours + [-1] * (self.NUM_SLOTS - n), dtype=np.float64)
+
+    def _active(self) -> list[int]:
+        return self._ints("slots")[: self._ints("num_active")[0]]
 
     def _apply_task_vars(self) -> None:
-        self._colour_actors([self.cubes[s] for s in self._ints("active_slots")], self._ints("colours"))
+        n = self._ints("num_active")[0]
+        self._colour_actors([self.cubes[s] for s in self._active()], self._ints("colours")[:n])
 
     def _make_instruction(self) -> str:
         return self.INSTRUCTION_TEMPLATE.format(colour=COLOUR_NAMES[self._ints("colours")[0]])
 
     @property
     def target_cube(self):
-        return self.cubes[self._ints("active_slots")[0]]
+        return self.cubes[self._active()[0]]
 
     @property
     def distractor_cubes(self) -> list:
-        return [self.cubes[s] for s in self._ints("active_slots")[1:]]
+        return [self.cubes[s] for s in self._active()[1:]]
 
     def scene_actors(self) -> list:
-        return [self.cubes[s] for s in self._ints("active_slots")]
+        return list(self.cubes)  # fixed order and count: parked slots included
 
     def evaluate(self) -> dict:
         cube = self.target_cube
-        h = self.cube_half_sizes[self._ints("active_slots")[0]]
+        h = self.cube_half_sizes[self._active()[0]]
         lifted = cube.pose.p[:, 2] - h >= self.LIFT_HEIGHT
         grasped = self.agent.is_grasping(cube)
         return {"success": lifted & grasped, "is_lifted": lifted, "is_grasped": grasped}
@@ -151,7 +158,7 @@ class StackColorCubeEnv(TableTask):
         return self.cube_half_sizes[self._ints("slots")[1]]
 
     def scene_actors(self) -> list:
-        return [self.cubes[s] for s in self._ints("slots")]
+        return list(self.cubes)
 
     def evaluate(self) -> dict:
         offset = self.cubeA.pose.p - self.cubeB.pose.p

@@ -1,0 +1,123 @@
+"""Configs of the depth experts (pydantic only; no torch here).
+
+Each kind taps intermediate blocks of its ViT backbone and returns them as feature maps; the depth
+head is never run. Sizes of every variant are plain numbers here; ``model.py`` turns them into
+transformers configs.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal, NamedTuple
+
+from pydantic import Field, PositiveInt, model_validator
+from spatialactor_core.config.base import DepthExpertConfig
+
+__all__ = [
+    "DA_VARIANTS",
+    "ZOE_VARIANTS",
+    "BackboneSize",
+    "DepthAnythingV1Config",
+    "DepthAnythingV2Config",
+    "ViTExpertConfig",
+    "ZoeDepthConfig",
+]
+
+
+class BackboneSize(NamedTuple):
+    """Shape of a ViT backbone and the blocks tapped by default."""
+
+    hidden: int
+    blocks: int
+    heads: int
+    patch: int
+    default_layers: tuple[int, ...]
+
+
+DA_VARIANTS: dict[str, BackboneSize] = {
+    "tiny": BackboneSize(32, 4, 2, 14, (1, 3)),
+    "vits": BackboneSize(384, 12, 6, 14, (3, 5, 7, 9, 11)),
+    "vitb": BackboneSize(768, 12, 12, 14, (3, 5, 7, 9, 11)),  # the reference code's taps
+    "vitl": BackboneSize(1024, 24, 16, 14, (7, 11, 15, 19, 23)),  # same relative depths as vitb
+}
+"""DINOv2 encoders of Depth Anything (v1 and v2 use the same ones)."""
+
+ZOE_VARIANTS: dict[str, BackboneSize] = {
+    "tiny": BackboneSize(32, 4, 2, 16, (1, 3)),
+    "nk": BackboneSize(1024, 24, 16, 16, (5, 11, 17, 23)),  # the blocks ZoeDepth's own neck reads
+}
+"""BEiT encoders of ZoeDepth."""
+
+
+class ViTExpertConfig(DepthExpertConfig):
+    """Fields shared by the ViT-backbone experts; concrete kinds add ``kind`` and ``variant``."""
+
+    sizes: ClassVar[dict[str, BackboneSize]] = DA_VARIANTS
+    variant: str
+    layer_ids: tuple[int, ...] | None = Field(
+        None, description="Backbone blocks tapped (0-based), one feature map each; None: the variant default."
+    )
+    input_size: PositiveInt | None = Field(
+        None,
+        description="Square size images are resized to before the backbone (a multiple of the patch); "
+        "None: each side rounded to the nearest multiple of the patch (128 -> 126 for patch 14).",
+    )
+
+    @property
+    def size(self) -> BackboneSize:
+        """The backbone shape of ``variant``."""
+        return self.sizes[self.variant]
+
+    @property
+    def resolved_layer_ids(self) -> tuple[int, ...]:
+        """``layer_ids``, or the variant default when None."""
+        return self.layer_ids if self.layer_ids is not None else self.size.default_layers
+
+    @model_validator(mode="after")
+    def _layers_exist(self) -> ViTExpertConfig:
+        size, ids = self.size, self.layer_ids
+        if ids is not None:
+            if not ids:
+                raise ValueError(f"layer_ids=(): tap at least one block of variant {self.variant!r}")
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"layer_ids={ids}: repeated entries")
+            bad = [i for i in ids if not 0 <= i < size.blocks]
+            if bad:
+                raise ValueError(
+                    f"layer_ids={ids}, but variant {self.variant!r} has {size.blocks} blocks "
+                    f"(valid ids 0..{size.blocks - 1}); bad: {bad}"
+                )
+        if self.input_size is not None and self.input_size % size.patch:
+            raise ValueError(
+                f"input_size={self.input_size} is not a multiple of the patch size {size.patch} of {self.variant!r}"
+            )
+        return self
+
+
+class DepthAnythingV2Config(ViTExpertConfig):
+    """Depth Anything V2: only its DINOv2 encoder (no DPT head), frozen; maps of stride ~14.
+
+    Default taps: vits/vitb (3, 5, 7, 9, 11), vitl (7, 11, 15, 19, 23), tiny (1, 3). ``weights``: a
+    ``DepthAnythingForDepthEstimation`` directory saved with ``save_pretrained``.
+    """
+
+    kind: Literal["depth_anything_v2"] = "depth_anything_v2"
+    variant: Literal["tiny", "vits", "vitb", "vitl"] = Field("vitb", description="DINOv2 size (reference: vitb).")
+
+
+class DepthAnythingV1Config(ViTExpertConfig):
+    """Depth Anything (v1): the same DINOv2 encoders and taps as v2, with v1 checkpoints."""
+
+    kind: Literal["depth_anything_v1"] = "depth_anything_v1"
+    variant: Literal["tiny", "vits", "vitb", "vitl"] = Field("vitb", description="DINOv2 size.")
+
+
+class ZoeDepthConfig(ViTExpertConfig):
+    """ZoeDepth: only its BEiT encoder (no metric-bins head), frozen; maps of stride 16.
+
+    Default taps: nk (5, 11, 17, 23), tiny (1, 3). ``weights``: a ``ZoeDepthForDepthEstimation``
+    directory saved with ``save_pretrained``.
+    """
+
+    sizes: ClassVar[dict[str, BackboneSize]] = ZOE_VARIANTS
+    kind: Literal["zoedepth"] = "zoedepth"
+    variant: Literal["tiny", "nk"] = Field("nk", description="nk: ZoeDepth-NK (BEiT-L/16 at 384); tiny: tests.")

@@ -1,0 +1,123 @@
+"""``KeyframeDataset``: every (episode, keyframe) pair of a demo dataset as a training sample.
+
+A sample is the observation rendered *before* keyframe ``k`` paired with keyframe ``k``'s target
+(layout on disk: :mod:`spatialactor_core.sim.episode_store`). Arrays are converted to project
+conventions by :func:`spatialactor_core.sim.observation.raw_to_observation`, the same function
+that converts live captures, so training and evaluation see identical units and frames.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset
+
+from ..interfaces.types import Observation
+from ..sim.observation import raw_to_observation
+
+__all__ = ["DatasetError", "KeyframeDataset", "collate"]
+
+
+class DatasetError(FileNotFoundError):
+    """The dataset directory is missing, empty or malformed."""
+
+
+class KeyframeDataset(Dataset):
+    """Torch dataset over all ``(episode, keyframe)`` pairs under ``root``.
+
+    Each item is a dict: ``rgb (V,3,H,W)`` float in [0, 1], ``depth (V,1,H,W)`` metres,
+    ``intrinsics (V,3,3)``, ``cam_to_world (V,4,4)`` (OpenCV camera -> robot base), ``proprio (P,)``,
+    ``instruction: str``, ``task: str``, ``variation: int``, ``target_xyz (3,)``,
+    ``target_quat (4,)`` wxyz, ``gripper_open: bool``, ``ignore_collision: bool``,
+    ``keyframe_index: int`` (position of the keyframe in its episode), ``episode_id: str``.
+
+    Args:
+        root: dataset directory written by ``generate_demos``.
+        tasks: keep only these task ids (default: all).
+
+    Raises:
+        DatasetError: naming the path, when it does not exist or holds no keyframes.
+    """
+
+    def __init__(self, root: str | Path, tasks: list[str] | None = None) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(f"dataset directory {self.root} does not exist")
+        episodes = sorted(p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-"))
+        self._items: list[tuple[Path, int, dict[str, Any]]] = []
+        for ep in episodes:
+            meta = json.loads((ep / "meta.json").read_text())
+            if tasks is not None and meta["task"] not in tasks:
+                continue
+            if not (ep / "keyframes.h5").is_file():
+                raise DatasetError(f"episode {ep} has meta.json but no keyframes.h5")
+            for k in range(int(meta["num_keyframes"])):
+                self._items.append((ep / "keyframes.h5", k, meta))
+        if not self._items:
+            which = f" for tasks {tasks}" if tasks is not None else ""
+            raise DatasetError(f"dataset {self.root} has no keyframes{which} (expected episodes/<task>/<episode>/keyframes.h5)")
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    @property
+    def episode_ids(self) -> list[str]:
+        return sorted({m["episode_id"] for _, _, m in self._items})
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        import h5py
+
+        path, k, meta = self._items[i]
+        with h5py.File(path, "r") as f:
+            obs = raw_to_observation(
+                f["rgb"][k], f["depth_mm"][k], f["intrinsics"][k], f["cam_to_world"][k], f["proprio"][k]
+            )
+            item: dict[str, Any] = dict(obs)
+            item.update(
+                instruction=str(meta["instruction"]),
+                task=str(meta["task"]),
+                variation=int(meta["variation"]),
+                target_xyz=torch.as_tensor(f["target_xyz"][k]),
+                target_quat=torch.as_tensor(f["target_quat"][k]),
+                gripper_open=bool(f["gripper_open"][k]),
+                ignore_collision=bool(f["ignore_collision"][k]),
+                keyframe_index=k,
+                episode_id=str(meta["episode_id"]),
+            )
+        return item
+
+
+def collate(items: list[dict[str, Any]]) -> tuple[Observation, dict[str, Tensor | list]]:
+    """Stack samples into an :class:`Observation` and a dict of targets.
+
+    Returns:
+        ``(obs, targets)`` with ``targets``: ``xyz (B,3)``, ``quat (B,4)``, ``gripper_open (B,)``
+        bool, ``ignore_collision (B,)`` bool, ``keyframe_index (B,)``, ``variation (B,)``, and the
+        lists ``task`` and ``episode_id``.
+    """
+    if not items:
+        raise ValueError("collate() got an empty list of samples")
+    obs = Observation(
+        rgb=torch.stack([it["rgb"] for it in items]),  # (B, V, 3, H, W)
+        depth=torch.stack([it["depth"] for it in items]),  # (B, V, 1, H, W)
+        intrinsics=torch.stack([it["intrinsics"] for it in items]),  # (B, V, 3, 3)
+        cam_to_world=torch.stack([it["cam_to_world"] for it in items]),  # (B, V, 4, 4)
+        proprio=torch.stack([it["proprio"] for it in items]),  # (B, P)
+        instruction=[it["instruction"] for it in items],
+    )
+    targets: dict[str, Tensor | list] = {
+        "xyz": torch.stack([it["target_xyz"] for it in items]),  # (B, 3)
+        "quat": torch.stack([it["target_quat"] for it in items]),  # (B, 4)
+        "gripper_open": torch.tensor([it["gripper_open"] for it in items], dtype=torch.bool),
+        "ignore_collision": torch.tensor([it["ignore_collision"] for it in items], dtype=torch.bool),
+        "keyframe_index": torch.tensor([it["keyframe_index"] for it in items], dtype=torch.long),
+        "variation": torch.tensor([it["variation"] for it in items], dtype=torch.long),
+        "task": [it["task"] for it in items],
+        "episode_id": [it["episode_id"] for it in items],
+    }
+    return obs, targets

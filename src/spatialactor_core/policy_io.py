@@ -1,0 +1,65 @@
+"""A trained policy as an evaluation policy (``reset`` / ``act``), loaded from a checkpoint path."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .errors import WeightsError
+from .interfaces.types import Action, Observation
+
+__all__ = ["LearnedPolicy", "find_checkpoint", "load_policy"]
+
+
+def find_checkpoint(path: str | Path) -> Path:
+    """A policy checkpoint directory: ``path`` itself, or the latest checkpoint of a run directory.
+
+    Raises:
+        WeightsError: neither (the path is named).
+    """
+    from .training.checkpoints import latest_checkpoint
+
+    path = Path(path)
+    if (path / "config.json").is_file():
+        return path
+    latest = latest_checkpoint(path)
+    if latest is not None:
+        return latest
+    raise WeightsError(f"{path}: not a policy checkpoint (no config.json) nor a run directory (no checkpoints/latest)")
+
+
+class LearnedPolicy:
+    """Runs a :class:`~spatialactor_core.pipeline.SpatialActorPolicy` in evaluation."""
+
+    def __init__(self, policy: torch.nn.Module, device: str | torch.device = "cpu") -> None:
+        self.policy = policy.to(device).eval()
+        self.device = torch.device(device)
+        self.views = len(policy.config.model.views)
+
+    def reset(self, task: str, instruction: str) -> None:
+        """Nothing to reset: the policy is a function of the current observation."""
+
+    def act(self, obs: Observation) -> Action:
+        if obs.num_views != self.views:
+            raise ValueError(f"policy expects {self.views} views, observation has {obs.num_views}")
+        action = self.policy.predict(obs.to(self.device))
+        return replace(
+            action,
+            xyz=action.xyz.cpu(),
+            quat=action.quat.cpu(),
+            gripper_open=action.gripper_open.cpu(),
+            ignore_collision=action.ignore_collision.cpu(),
+        )
+
+
+def load_policy(path: str | Path, catalog: Any = None, device: str | None = None) -> LearnedPolicy:
+    """Load a checkpoint (or a run directory's latest checkpoint) as an evaluation policy."""
+    from .catalog import Catalog
+    from .checkpoint import load_policy as load_module
+
+    cat = catalog or Catalog.discover()
+    module = load_module(find_checkpoint(path), cat.components, cat.resolve_weights)
+    return LearnedPolicy(module, device or ("cuda" if torch.cuda.is_available() else "cpu"))

@@ -1,0 +1,145 @@
+"""``spatialactor quickstart``: README's main job, end to end on the embedded default.
+
+Generates a small demonstration set locally with the motion planner, trains the tiny preset of
+``spatialactor`` briefly on the CPU, evaluates it against the random policy in ManiSkill, prints
+the table, writes it (with a plot) under the output directory and logs it to the local mlflow
+store.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_subcommands", "run_quickstart", "suite_stats"]
+
+ENTRY = "spatialactor"
+
+
+def run_quickstart(
+    out: Path,
+    *,
+    suite: str = "smoke",
+    per_variation: int = 2,
+    steps: int = 300,
+    episodes: int = 4,
+    seeds: tuple[int, ...] = (0,),
+    workers: int = 2,
+    catalog: Any = None,
+) -> dict[str, Any]:
+    """Run demos -> train -> evaluate (learned and random); return the summary table rows."""
+    from .catalog import Catalog
+    from .policy_io import LearnedPolicy
+    from .sim.demos import generate_demos
+    from .sim.evaluate import evaluate
+    from .sim.policies import RandomPolicy
+    from .tracking import Tracker, default_tracking_uri
+    from .training.trainer import train
+
+    cat = catalog or Catalog.discover()
+    out = Path(out)
+    t0 = time.monotonic()
+    print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
+    demos = generate_demos(suite, per_variation, out / "demos", workers=workers)
+    print(f"      {demos['episodes']} episodes on disk ({demos['failed_attempts']} failed attempts this run)")
+
+    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.checkpoint_every={max(steps // 3, 1)}",
+            f"eval.suite={suite}", f"eval.episodes={episodes}", f"eval.seeds={list(seeds)}"]  # fmt: skip
+    resolved = cat.resolve(ENTRY, preset="tiny", sets=sets)
+    print(f"[2/3] training {ENTRY} (preset tiny, {resolved.hash}) for {steps} steps")
+    result = train(cat, resolved, data_dir=out / "demos", runs_dir=out / "runs", resume=True)
+    first, last = result.losses[0]["total"], result.losses[-1]["total"]
+    print(f"      loss {first:.3f} -> {last:.3f}; checkpoint {result.checkpoint}")
+
+    print(f"[3/3] evaluating on {suite!r}: {episodes} episodes x seeds {list(seeds)}")
+    from .checkpoint import load_policy
+
+    def learned() -> LearnedPolicy:
+        return LearnedPolicy(load_policy(result.checkpoint, cat.components, cat.resolve_weights))
+
+    summaries = {
+        "spatialactor (tiny, trained)": evaluate(learned, suite, episodes, seeds, out_dir=out / "eval" / "learned",
+                                                 policy_name=f"checkpoint:{result.checkpoint}", videos=1),
+        "random": evaluate(lambda: RandomPolicy(seed=0), suite, episodes, seeds, out_dir=out / "eval" / "random",
+                           policy_name="random"),
+    }  # fmt: skip
+    table = _table(summaries)
+    (out / "results.md").write_text(table + "\n")
+    (out / "results.json").write_text(json.dumps(summaries, indent=2, sort_keys=True))
+    _plot(summaries, out / "results.png")
+    tracker = Tracker(
+        experiment="spatialactor", run_name="quickstart", tracking_uri=default_tracking_uri(out / "runs"),
+        tags={"config_name": ENTRY, "config_hash": resolved.hash, "kind": "quickstart"}, run_id=result.mlflow_run_id,
+    )  # fmt: skip
+    for name, summary in summaries.items():
+        tracker.log_metrics({f"eval/{_slug(name)}/success": suite_stats(summary)[0]}, result.steps)
+    tracker.log_artifact(out / "results.md")
+    tracker.log_artifact(out / "results.png")
+    print(table)
+    print(f"done in {time.monotonic() - t0:.0f} s; results in {out}; mlflow: {tracker.tracking_uri} (run {tracker.run_id})")
+    return summaries
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def suite_stats(summary: dict[str, Any]) -> tuple[float, float, int]:
+    """Suite success: mean and std over seeds of the per-seed task-averaged success, and episodes."""
+    import numpy as np
+
+    tasks = summary["tasks"].values()
+    seeds = sorted({s for t in tasks for s in t["per_seed"]})
+    per_seed = [np.mean([t["per_seed"][s] for t in tasks if s in t["per_seed"]]) for s in seeds]
+    return float(np.mean(per_seed)), float(np.std(per_seed)), sum(t["episodes"] for t in tasks)
+
+
+def _table(summaries: dict[str, dict[str, Any]]) -> str:
+    lines = ["| policy | success (mean ± std over seeds) | episodes |", "| --- | --- | --- |"]
+    for name, s in summaries.items():
+        mean, std, n = suite_stats(s)
+        lines.append(f"| {name} | {100 * mean:.1f} ± {100 * std:.1f} % | {n} |")
+    return "\n".join(lines)
+
+
+def _plot(summaries: dict[str, dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4, 3))
+    names = list(summaries)
+    stats = [suite_stats(summaries[n]) for n in names]
+    ax.bar(names, [100 * m for m, _, _ in stats], yerr=[100 * s for _, s, _ in stats])
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title("quickstart")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def cmd_quickstart(args: argparse.Namespace) -> int:
+    from .cli import catalog_from_args
+
+    run_quickstart(
+        args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps, episodes=args.episodes,
+        seeds=tuple(args.seeds), workers=args.workers, catalog=catalog_from_args(args),
+    )  # fmt: skip
+    return 0
+
+
+def add_subcommands(sub: Any) -> None:
+    p = sub.add_parser("quickstart", help="Demos -> train the tiny preset -> evaluate against random, on the CPU.")
+    p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="Output directory (resumable).")
+    p.add_argument("--suite", default="smoke", help="Task suite.")
+    p.add_argument("--per-variation", type=int, default=2, help="Demonstrations per task variation.")
+    p.add_argument("--steps", type=int, default=300, help="Training steps.")
+    p.add_argument("--episodes", type=int, default=4, help="Evaluation episodes per task and seed.")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="Evaluation seeds.")
+    p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")
+    p.set_defaults(func=cmd_quickstart)

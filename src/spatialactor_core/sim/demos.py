@@ -1,0 +1,341 @@
+"""Demo generation: motion-planned episodes -> keyframes -> rendered keyframe observations.
+
+``generate_demos(suite, per_variation, out_dir, workers, seed0)`` produces ``per_variation``
+successful demos for every variation of every task of the suite. Work is split into units
+``(task, variation, slot)``; each unit tries the deterministic seeds
+``seed0 + 100_000 * variation + 1_000 * slot + j`` (``j = 0, 1, ...``, at most ``max_attempts``)
+until one attempt succeeds. Only successful demos are kept; failed attempts are recorded under
+``failures/`` and counted. Units run in ``workers`` spawned processes (one env per task and
+process, the renderer warmed once per process). The run is resumable: finished units and
+recorded failed attempts are skipped (layout and atomicity: :mod:`.episode_store`).
+
+Per episode, physics runs without cameras (``obs_mode="state"``); after the solution succeeded,
+the keyframes are extracted from the step log and the observation before each keyframe is
+rendered by restoring the recorded env state of the previous keyframe (the reset state for the
+first) and capturing the camera rig.
+
+Determinism: seeds are fixed, and the same seed in a fresh process gives bit-identical demos.
+Within one process PhysX keeps hidden state across episodes (DESIGN 4b), so an episode's final
+states can differ by up to ~1 cm with the history of its worker; ``exact=True`` reconfigures the
+scene at every reset to remove that, at ~0.2 s per episode.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import episode_store as store
+from .suites import suite_task_ids
+
+__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "unit_seeds"]
+
+SEED_VARIATION_STRIDE = 100_000
+SEED_SLOT_STRIDE = 1_000
+
+
+def unit_seeds(seed0: int, variation: int, slot: int, max_attempts: int) -> list[int]:
+    """The seeds tried, in order, for demo ``slot`` of ``variation``."""
+    if max_attempts > SEED_SLOT_STRIDE:
+        raise ValueError(f"max_attempts={max_attempts} exceeds the seed stride {SEED_SLOT_STRIDE}")
+    base = seed0 + SEED_VARIATION_STRIDE * variation + SEED_SLOT_STRIDE * slot
+    return [base + j for j in range(max_attempts)]
+
+
+def make_env(task_id: str, *, camera_rig: dict | None = None, perturb: Any = None, **kwargs: Any):
+    """``gym.make`` a suite task on the CPU backends, in ``pd_joint_pos`` control, no rendering per step."""
+    import gymnasium as gym
+
+    from . import tasks  # noqa: F401  (registers the suite)
+
+    make_kwargs = dict(
+        obs_mode="state",
+        control_mode="pd_joint_pos",
+        render_backend="cpu",
+        sim_backend="physx_cpu",
+        reward_mode="sparse",
+        render_mode="rgb_array",
+    )
+    if camera_rig is not None:
+        make_kwargs["camera_rig"] = camera_rig
+    if perturb is not None:
+        make_kwargs["perturb"] = perturb
+    make_kwargs.update(kwargs)
+    return gym.make(task_id, **make_kwargs)
+
+
+@dataclass
+class DemoEnv:
+    """One task's env stack: ``gym.make`` -> :class:`StepLog` -> ManiSkill ``RecordEpisode``."""
+
+    task_id: str
+    env: Any  # RecordEpisode (outermost)
+    log: Any  # StepLog
+    scratch: Path
+
+    @classmethod
+    def create(cls, task_id: str, scratch: Path, camera_rig: dict | None = None) -> DemoEnv:
+        from mani_skill.utils.wrappers.record import RecordEpisode
+
+        from .observation import warm_renderer
+        from .recording import StepLog
+
+        scratch.mkdir(parents=True, exist_ok=True)
+        log = StepLog(make_env(task_id, camera_rig=camera_rig))
+        env = RecordEpisode(
+            log,
+            output_dir=str(scratch),
+            trajectory_name=f"scratch-{os.getpid()}",
+            save_video=False,
+            save_on_reset=False,
+            record_reward=False,
+            source_type="motionplanning",
+            source_desc="spatialactor_core.sim.solutions (mplib screw motions, chain-checked)",
+        )
+        env.reset(seed=0)
+        warm_renderer(env)
+        return cls(task_id, env, log, scratch)
+
+    def run(self, seed: int, variation: int, exact: bool = False) -> bool:
+        """Reset to ``(seed, variation)`` and run the solution; True on task success."""
+        from .planning import PlanningFailed
+        from .solutions import solve
+
+        options: dict[str, Any] = {"variation": variation}
+        if exact:
+            options["reconfigure"] = True
+        self.env.reset(seed=seed, options=options)
+        try:
+            solve(self.env)
+        except PlanningFailed:
+            return False
+        return bool(self.log.log.success[-1])
+
+    def render_keyframes(self, keyframes: list) -> tuple[list, list[int]]:
+        """Observations before each keyframe, rendered from the recorded env states."""
+        from mani_skill.utils import common
+
+        from .observation import capture_raw
+
+        base = self.env.unwrapped
+        states = self.env._trajectory_buffer.state  # ManiSkill RecordEpisode buffer, (T+1, 1, ...)
+        grip = np.asarray(self.log.log.gripper)
+        obs_index = [0] + [kf.index for kf in keyframes[:-1]]
+        frames = []
+        for t in obs_index:
+            base.set_state_dict(common.index_dict_array(states, t, inplace=False))
+            frames.append(capture_raw(base, base.camera_rig.views, gripper_open=bool(grip[t] > 0)))
+        return frames, obs_index
+
+    def write_trajectory(self, directory: Path) -> None:
+        """Flush the recorded episode as ``trajectory.h5/json`` (traj_0) into ``directory``.
+
+        ManiSkill's ``RecordEpisode`` writes every episode of its lifetime into one file; here its
+        output file is swapped per episode so that each episode directory is self-contained.
+        """
+        import h5py
+
+        rec = self.env
+        scratch_file, scratch_json = rec._h5_file, rec._json_path
+        rec._h5_file = h5py.File(directory / "trajectory.h5", "w")
+        rec._json_path = str(directory / "trajectory.json")
+        rec._json_data["episodes"] = []
+        rec._episode_id = -1
+        try:
+            rec.flush_trajectory(save=True)
+        finally:
+            rec._h5_file.close()
+            rec._h5_file, rec._json_path = scratch_file, scratch_json
+
+    def discard(self) -> None:
+        self.env.flush_trajectory(save=False)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+_ENVS: dict[str, DemoEnv] = {}
+
+
+def _get_env(task_id: str, scratch: Path, camera_rig: dict | None) -> DemoEnv:
+    if task_id not in _ENVS:
+        _ENVS[task_id] = DemoEnv.create(task_id, scratch, camera_rig)
+    return _ENVS[task_id]
+
+
+def _run_unit(args: tuple) -> dict[str, Any]:
+    """Produce one successful demo for ``(task, variation, slot)``; worker entry point."""
+    from .keyframes import extract_keyframes
+
+    root, task_id, variation, slot, seeds, camera_rig, exact = args
+    root = Path(root)
+    demo = _get_env(task_id, root / ".scratch", camera_rig)
+    failed = 0
+    for seed in seeds:
+        fpath = store.failure_path(root, task_id, variation, seed)
+        if fpath.exists():
+            continue
+        t0 = time.perf_counter()
+        ok = demo.run(seed, variation, exact)
+        keyframes = extract_keyframes(demo.log.log.arrays()) if ok else []
+        if not ok or not keyframes:
+            demo.discard()
+            store.atomic_write_json(fpath, {"task": task_id, "variation": variation, "seed": seed})
+            failed += 1
+            continue
+        frames, obs_index = demo.render_keyframes(keyframes)
+        base = demo.env.unwrapped
+        name = store.episode_name(variation, slot, seed)
+        final = root / "episodes" / task_id / name
+        tmp = final.with_name(f".tmp-{name}-{os.getpid()}")
+        tmp.mkdir(parents=True, exist_ok=True)
+        demo.write_trajectory(tmp)
+        attrs = {
+            "task": task_id,
+            "variation": variation,
+            "seed": seed,
+            "instruction": base.instruction,
+            "views": list(base.camera_rig.views),
+        }
+        store.write_keyframes_h5(tmp / "keyframes.h5", keyframes, frames, obs_index, attrs)
+        meta = {
+            **attrs,
+            "slot": slot,
+            "episode_id": f"{task_id}/{name}",
+            "num_keyframes": len(keyframes),
+            "num_steps": len(demo.log.log) - 1,
+            "seconds": time.perf_counter() - t0,
+            "keyframes": store.keyframes_to_json(keyframes),
+        }
+        store.atomic_write_json(tmp / "meta.json", meta)
+        os.rename(tmp, final)
+        return {"ok": True, "failed": failed, "seconds": meta["seconds"], "task": task_id}
+    return {"ok": False, "failed": failed, "task": task_id}
+
+
+def generate_demos(
+    suite: str,
+    per_variation: int,
+    out_dir: str | Path,
+    workers: int = 1,
+    seed0: int = 0,
+    *,
+    max_attempts: int = 20,
+    camera_rig: dict | None = None,
+    exact: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
+
+    Args:
+        suite: a suite name of :data:`~spatialactor_core.sim.suites.SUITES` or a task id.
+        per_variation: successful demos per (task, variation).
+        out_dir: dataset root (outside git).
+        workers: processes (``multiprocessing`` spawn); 1 runs in this process.
+        seed0: first seed of the deterministic seed scheme (module docstring).
+        max_attempts: seeds tried per demo before the unit is given up.
+        camera_rig: :class:`~spatialactor_core.sim.cameras.CameraRig` fields as a dict.
+        exact: reconfigure at every reset (bit-reproducible episodes regardless of history).
+        progress: show a tqdm progress bar.
+
+    Returns:
+        Summary: ``episodes`` (total on disk), ``new`` (this run), ``failed_attempts`` (this run),
+        ``failed_attempts_total``, ``units_given_up``, ``per_task`` counts, ``seconds``.
+
+    Raises:
+        ValueError: on an unknown suite or a manifest of a different generation config.
+    """
+    from tqdm import tqdm
+
+    from .tasks import TASKS
+
+    if per_variation < 1:
+        raise ValueError(f"per_variation must be >= 1, got {per_variation}")
+    root = Path(out_dir)
+    task_ids = suite_task_ids(suite)
+    manifest = {
+        "format": store.FORMAT_VERSION,
+        "suite": suite,
+        "tasks": task_ids,
+        "seed0": seed0,
+        "camera_rig": camera_rig,
+        "exact": exact,
+    }
+    mpath = root / "manifest.json"
+    if mpath.exists():
+        old = json.loads(mpath.read_text())
+        keys = ("seed0", "camera_rig", "exact")
+        if {k: old.get(k) for k in keys} != {k: manifest[k] for k in keys}:
+            raise ValueError(f"{mpath} was generated with a different config: {old}; use a new --out")
+        manifest["tasks"] = sorted(set(old.get("tasks", [])) | set(task_ids))
+        manifest["per_variation"] = max(per_variation, int(old.get("per_variation", 0)))
+    else:
+        manifest["per_variation"] = per_variation
+    store.atomic_write_json(mpath, manifest)
+    store.remove_stale_tmp(root)
+
+    done = {(d.parent.name, d.name.split("_")[0], d.name.split("_")[1]) for d in store.episode_dirs(root)}
+    units = []
+    for task_id in task_ids:
+        for v in range(TASKS[task_id].NUM_VARIATIONS):
+            for i in range(per_variation):
+                if (task_id, f"v{v:02d}", f"i{i:04d}") in done:
+                    continue
+                units.append((str(root), task_id, v, i, unit_seeds(seed0, v, i, max_attempts), camera_rig, exact))
+    t0 = time.perf_counter()
+    results: list[dict[str, Any]] = []
+    bar = tqdm(total=len(units), desc=f"demos {suite}", disable=not progress, unit="demo")
+    if workers <= 1 or len(units) <= 1:
+        for u in units:
+            results.append(_run_unit(u))
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        # Interleave tasks so that every worker builds few envs early and loads stay balanced.
+        with mp.get_context("spawn").Pool(workers, maxtasksperchild=None) as pool:
+            for r in pool.imap_unordered(_run_unit, units, chunksize=1):
+                results.append(r)
+                bar.update(1)
+                bar.set_postfix(failed=sum(x["failed"] for x in results))
+    bar.close()
+    index = store.rebuild_index(root)
+    per_task: dict[str, int] = {}
+    for ep in index["episodes"]:
+        per_task[ep["task"]] = per_task.get(ep["task"], 0) + 1
+    return {
+        "episodes": len(index["episodes"]),
+        "new": sum(r["ok"] for r in results),
+        "failed_attempts": sum(r["failed"] for r in results),
+        "failed_attempts_total": index["failed_attempts"],
+        "units_given_up": sum(not r["ok"] for r in results),
+        "per_task": per_task,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def plan_keyframes(env, seed: int, variation: int | None) -> list:
+    """Keyframes of the motion-planning solution for ``(seed, variation)``, without rendering.
+
+    ``env`` must be a :class:`~spatialactor_core.sim.recording.StepLog`-wrapped suite env; it is
+    reset. Returns an empty list when the solution fails to plan or to succeed.
+    """
+    from .keyframes import extract_keyframes
+    from .planning import PlanningFailed
+    from .solutions import solve
+
+    options = {} if variation is None else {"variation": variation}
+    env.reset(seed=seed, options=options)
+    try:
+        solve(env)
+    except PlanningFailed:
+        return []
+    if not env.log.success[-1]:
+        return []
+    return extract_keyframes(env.log.arrays())

@@ -1,0 +1,255 @@
+"""Closed-loop evaluation of keyframe policies on a task suite, resumable, with videos.
+
+For every task of the suite, every seed ``s`` of ``seeds`` and episode ``e < episodes``, the env is
+reset with seed ``10_000_000 + 100_000 * s + e`` (disjoint from demo seeds) and variation
+``e mod num_variations`` (balanced coverage). Each keyframe step renders the camera rig,
+optionally applies the evaluation depth noise, asks the policy for an action and executes it
+with :class:`~.executor.KeyframeExecutor` (at most ``max_keyframes``). An episode succeeds if the
+task's success holds at **any** env step (ManiSkill's ``success_once``); it ends at the first
+success, a planning failure or the keyframe limit.
+
+Results go to ``<out_dir>/results.json``, rewritten atomically after every episode and keyed by
+``task|seed|episode``: a killed evaluation resumes where it stopped, without duplicates, provided
+it is re-run with the same configuration (otherwise it refuses, naming the differing field).
+``results.md`` holds the table: per task, the mean and std over seeds of the per-seed success
+rate, and per-variation success pooled over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .episode_store import atomic_write_json
+from .suites import suite_task_ids
+
+__all__ = ["episode_seed", "evaluate", "summarize"]
+
+EVAL_SEED_BASE = 10_000_000
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    return EVAL_SEED_BASE + 100_000 * seed + episode
+
+
+def _noise_fn(noise):
+    if noise is None:
+        return None
+    from ..data.noise import NoiseSpec, apply_depth_noise
+
+    spec = NoiseSpec.named(noise) if isinstance(noise, str) else noise
+    return spec, apply_depth_noise
+
+
+def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env_kwargs, noise, max_keyframes, gen, frames):
+    from .observation import capture
+
+    import torch
+
+    if hasattr(policy, "prepare_episode"):
+        policy.prepare_episode(task, env_seed, variation, env_kwargs)
+    t0 = time.perf_counter()
+    env.reset(seed=env_seed, options={"variation": variation})
+    executor.reset()
+    instruction = env.unwrapped.instruction
+    policy.reset(task, instruction)
+    policy_s, status, k = 0.0, "keyframe_limit", 0
+    gripper_open = True
+    if frames is not None:
+        frames.append(env.unwrapped.render()[0].cpu().numpy())
+    for k in range(max_keyframes):
+        obs = capture(env, gripper_open=gripper_open)
+        if noise is not None:
+            spec, fn = noise
+            obs = fn(obs, spec, generator=gen)
+        tp = time.perf_counter()
+        with torch.no_grad():
+            action = policy.act(obs)
+        policy_s += time.perf_counter() - tp
+        res = executor.execute(action)
+        gripper_open = bool(action.gripper_open[0])
+        if env.success_once:
+            status = "success"
+            break
+        if not res.ok:
+            status = res.status
+            break
+    return {
+        "task": task,
+        "seed": seed,
+        "episode": ep,
+        "env_seed": env_seed,
+        "variation": variation,
+        "instruction": instruction,
+        "success": bool(env.success_once),
+        "status": status,
+        "keyframes": k + 1,
+        "steps": len(env.log) - 1,
+        "seconds": time.perf_counter() - t0,
+        "policy_seconds": policy_s,
+    }
+
+
+def summarize(records: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
+    """Per task: success per seed, mean/std over seeds, per-variation success; plus the suite mean."""
+    tasks = sorted({r["task"] for r in records})
+    out: dict[str, Any] = {"tasks": {}}
+    for task in tasks:
+        rs = [r for r in records if r["task"] == task]
+        per_seed = {s: float(np.mean([r["success"] for r in rs if r["seed"] == s])) for s in seeds if any(r["seed"] == s for r in rs)}
+        per_var: dict[int, float] = {}
+        for v in sorted({r["variation"] for r in rs}):
+            per_var[v] = float(np.mean([r["success"] for r in rs if r["variation"] == v]))
+        vals = list(per_seed.values())
+        out["tasks"][task] = {
+            "episodes": len(rs),
+            "per_seed": per_seed,
+            "mean": float(np.mean(vals)),
+            "std": float(np.std(vals)),
+            "per_variation": per_var,
+            "seconds_per_episode": float(np.median([r["seconds"] - r["policy_seconds"] for r in rs])),
+        }
+    if tasks:
+        out["mean"] = float(np.mean([out["tasks"][t]["mean"] for t in tasks]))
+    return out
+
+
+def _markdown(summary: dict[str, Any], config: dict[str, Any]) -> str:
+    lines = [
+        f"# Evaluation: policy `{config['policy']}`, suite `{config['suite']}`",
+        "",
+        f"noise: {config['noise']}, perturb: {config['perturb']}, seeds: {config['seeds']}, "
+        f"episodes per seed: {config['episodes']}, success = success at any step",
+        "",
+        "| task | success (mean ± std over seeds) | per seed | per variation | s/episode (excl. policy) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for task, t in summary["tasks"].items():
+        per_seed = ", ".join(f"{v:.2f}" for v in t["per_seed"].values())
+        per_var = ", ".join(f"v{k}:{v:.2f}" for k, v in t["per_variation"].items())
+        lines.append(f"| {task} | {100 * t['mean']:.1f} ± {100 * t['std']:.1f} | {per_seed} | {per_var} | {t['seconds_per_episode']:.2f} |")
+    if "mean" in summary:
+        lines.append(f"| **mean** | {100 * summary['mean']:.1f} | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluate(
+    policy_factory: Callable[[], Any],
+    suite: str,
+    episodes: int = 25,
+    seeds: list[int] | tuple[int, ...] = (0, 1, 2),
+    noise: Any = None,
+    perturb: str | dict | None = None,
+    out_dir: str | Path = "eval_out",
+    videos: int = 0,
+    *,
+    policy_name: str = "custom",
+    max_keyframes: int = 25,
+    camera_rig: dict | None = None,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> dict[str, Any]:
+    """Evaluate a policy on ``suite``; returns the summary (also in ``results.json``/``.md``).
+
+    Args:
+        policy_factory: ``() -> policy`` (see :mod:`.policies`), called once per task.
+        suite: suite name or task id.
+        episodes: episodes per task and seed.
+        seeds: evaluation seeds; mean and std are over these.
+        noise: eval-time depth noise, a name (``light``/``middle``/``heavy``/sensor models) or a
+            :class:`~spatialactor_core.data.noise.NoiseSpec`; None for clean depth.
+        perturb: a perturbation name of :data:`~.perturb.PERTURBATIONS` or a dict of fields.
+        out_dir: where results, table and videos go.
+        videos: record mp4s of the first ``videos`` episodes of the first seed of every task.
+        policy_name: recorded in the config (resuming requires the same name).
+        max_keyframes: keyframe steps per episode.
+        camera_rig: camera rig fields.
+        progress: tqdm progress bar.
+        stop_after: stop after this many *new* episodes (tests of resuming).
+    """
+    import torch
+    from tqdm import tqdm
+
+    from .demos import make_env
+    from .executor import KeyframeExecutor
+    from .perturb import PerturbSpec
+    from .recording import StepLog
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [int(s) for s in seeds]
+    noise_fn = _noise_fn(noise)
+    PerturbSpec.coerce(perturb)  # validate early
+    config = {
+        "policy": policy_name,
+        "suite": suite,
+        "episodes": episodes,
+        "seeds": seeds,
+        "noise": noise if isinstance(noise, (str, type(None))) else repr(noise),
+        "perturb": perturb,
+        "max_keyframes": max_keyframes,
+        "camera_rig": camera_rig,
+    }
+    rpath = out / "results.json"
+    records: dict[str, dict[str, Any]] = {}
+    if rpath.exists():
+        old = json.loads(rpath.read_text())
+        for k, v in config.items():
+            if k in ("episodes", "seeds"):
+                continue  # growing the evaluation is allowed
+            if json.dumps(old["config"].get(k)) != json.dumps(v):
+                raise ValueError(f"{rpath} has config {k}={old['config'].get(k)!r}, this run has {v!r}; use another --out")
+        records = old["episodes"]
+    task_ids = suite_task_ids(suite)
+    todo = [(t, s, e) for t in task_ids for s in seeds for e in range(episodes) if f"{t}|{s}|{e}" not in records]
+    bar = tqdm(total=len(todo), desc=f"eval {policy_name}", disable=not progress, unit="ep")
+    new = 0
+    env_kwargs: dict[str, Any] = {}
+    if camera_rig is not None:
+        env_kwargs["camera_rig"] = camera_rig
+    if perturb is not None:
+        env_kwargs["perturb"] = perturb
+    for task in task_ids:
+        task_todo = [(s, e) for t, s, e in todo if t == task]
+        if not task_todo:
+            continue
+        env = StepLog(make_env(task, **env_kwargs))
+        executor = KeyframeExecutor(env, max_keyframes=max_keyframes)
+        policy = policy_factory()
+        nvar = env.unwrapped.num_variations
+        for seed, ep in task_todo:
+            frames = [] if (ep < videos and seed == seeds[0]) else None
+            if frames is not None:
+                env.frame_hook = lambda e, fr=frames: fr.append(e.unwrapped.render()[0].cpu().numpy()) if len(e.log) % 3 == 0 else None
+            gen = torch.Generator().manual_seed(episode_seed(seed, ep))
+            rec = _run_episode(
+                env, executor, policy, task, seed, episode_seed(seed, ep), ep, ep % nvar, env_kwargs, noise_fn, max_keyframes, gen, frames
+            )
+            env.frame_hook = None
+            if frames:
+                import imageio
+
+                vdir = out / "videos"
+                vdir.mkdir(exist_ok=True)
+                imageio.mimwrite(vdir / f"{task}_s{seed}_e{ep:03d}_{'ok' if rec['success'] else 'fail'}.mp4", frames, fps=10)
+            records[f"{task}|{seed}|{ep}"] = rec
+            atomic_write_json(rpath, {"config": config, "episodes": records})
+            bar.update(1)
+            new += 1
+            if stop_after is not None and new >= stop_after:
+                break
+        if hasattr(policy, "close"):
+            policy.close()
+        env.close()
+        if stop_after is not None and new >= stop_after:
+            break
+    bar.close()
+    summary = summarize(list(records.values()), seeds)
+    atomic_write_json(rpath, {"config": config, "episodes": records, "summary": summary})
+    (out / "results.md").write_text(_markdown(summary, config))
+    return summary

@@ -1,0 +1,77 @@
+"""Checkpoints: safetensors weights + resolved config; other architectures are refused."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from torch.testing import assert_close
+
+from spatialactor_builtins.config import RawOnlyFusionConfig, SGMGateConfig
+from spatialactor_core.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
+from spatialactor_core.config.base import config_hash
+from spatialactor_core.errors import WeightsError
+from spatialactor_core.pipeline import build_policy
+from spatialactor_core.testing import tiny_batch, tiny_pipeline_config, tiny_registry
+
+REGISTRY = tiny_registry()
+
+
+def _trained_policy():
+    torch.manual_seed(0)
+    policy = build_policy(tiny_pipeline_config(), REGISTRY)
+    obs, target = tiny_batch()
+    opt = torch.optim.AdamW(policy.trainable_parameters(), lr=1e-2)
+    for _ in range(2):  # move weights and BatchNorm statistics away from their initial values
+        opt.zero_grad()
+        policy.loss(obs, target)["total"].backward()
+        opt.step()
+    return policy.eval(), obs
+
+
+def test_save_and_load_give_identical_outputs(tmp_path) -> None:
+    policy, obs = _trained_policy()
+    save_policy(policy, tmp_path / "ckpt")
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == [CONFIG_FILE, WEIGHTS_FILE]
+    meta = json.loads((tmp_path / "ckpt" / CONFIG_FILE).read_text())
+    assert meta["config_hash"] == config_hash(policy.config)
+    assert meta["pipeline"]["fusion"]["kind"] == "sgm_gate"
+
+    loaded = load_policy(tmp_path / "ckpt", REGISTRY).eval()
+    assert loaded.config == policy.config
+    with torch.no_grad():
+        a, b = policy(obs), loaded(obs)
+    assert_close(b.heatmap_logits, a.heatmap_logits, rtol=0, atol=0)
+    assert_close(b.rot_logits, a.rot_logits, rtol=0, atol=0)
+    assert_close(b.xyz, a.xyz, rtol=0, atol=0)
+
+    torch.manual_seed(1)
+    fresh = build_policy(tiny_pipeline_config(), REGISTRY).eval()
+    load_policy_weights(fresh, tmp_path / "ckpt")
+    with torch.no_grad():
+        assert_close(fresh(obs).gripper_logits, a.gripper_logits, rtol=0, atol=0)
+
+
+def test_checkpoint_of_another_architecture_is_refused(tmp_path) -> None:
+    policy, _ = _trained_policy()
+    save_policy(policy, tmp_path)
+    other = build_policy(tiny_pipeline_config(fusion=RawOnlyFusionConfig(), depth_expert=None), REGISTRY)
+    with pytest.raises(WeightsError, match=r"another architecture .*fusion.kind: 'sgm_gate' \(checkpoint\)"):
+        load_policy_weights(other, tmp_path)
+    wider = build_policy(tiny_pipeline_config(fusion=SGMGateConfig(mid_channels=8)), REGISTRY)
+    with pytest.raises(WeightsError, match=str(tmp_path)):
+        load_policy_weights(wider, tmp_path)
+    with pytest.raises(WeightsError, match=r"fusion\.mlp\.s4\.0\.weight: checkpoint \(16, 32, 1, 1\) != policy \(8, 32, 1, 1\)"):
+        load_policy_weights(wider, tmp_path, check_config=False)
+
+
+def test_missing_or_corrupt_files_raise_weights_errors(tmp_path) -> None:
+    policy, _ = _trained_policy()
+    with pytest.raises(WeightsError, match="cannot read checkpoint config"):
+        load_policy_weights(policy, tmp_path)
+    save_policy(policy, tmp_path)
+    (tmp_path / WEIGHTS_FILE).write_bytes(b"not a safetensors file")
+    with pytest.raises(WeightsError, match="cannot read weights"):
+        load_policy_weights(policy, tmp_path)
+    assert not list(tmp_path.glob("*.tmp"))
