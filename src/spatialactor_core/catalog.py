@@ -96,7 +96,7 @@ class Catalog:
     def _call_each(self, hook: str, kwargs_for: Any) -> None:
         """Call one hook implementation at a time, with a registrar scoped to its plugin."""
         caller = getattr(self.pm.hook, hook)
-        for impl in reversed(caller.get_hookimpls()):  # registration order
+        for impl in caller.get_hookimpls():  # registration order
             kwargs = kwargs_for(impl.plugin_name)
             impl.function(**{k: v for k, v in kwargs.items() if k in impl.argnames})
 

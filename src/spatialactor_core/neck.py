@@ -61,6 +61,8 @@ class FeatureNeck(nn.Module):
         kept = min(ordered, key=lambda kv: (abs(math.log(kv[1].stride / token_stride)), kv[1].stride))
         self.levels: list[str] = [name for name, spec in ordered if spec.stride >= kept[1].stride]
         self.kept = kept[0]
+        # Finer scales cannot reach the kept output of a top-down FPN (the reference computes and drops them).
+        self.unused: list[str] = [name for name, _ in ordered if name not in self.levels]
         # For each used level, the semantic feature of the nearest stride (None: no semantics).
         self.semantic_of: dict[str, str | None] = {
             name: _nearest(semantic, geometry[name].stride) for name in self.levels

@@ -107,12 +107,12 @@ def quat_to_euler(quat: Float[Tensor, "*B 4"]) -> Float[Tensor, "*B 3"]:
     return matrix_to_euler(quat_to_matrix(quat))
 
 
-def euler_to_bins(euler_deg: Float[Tensor, "*B 3"], bins: int) -> Int[Tensor, "*B 3"]:
+def euler_to_bins(euler_deg: Float[Tensor, "*B"], bins: int) -> Int[Tensor, "*B"]:
     """Index of the nearest bin centre ``-180 + k * 360 / bins`` for each angle (wrapping)."""
     resolution = 360.0 / bins
     return torch.round((euler_deg + 180.0) / resolution).long().remainder(bins)
 
 
-def bins_to_euler(indices: Int[Tensor, "*B 3"], bins: int) -> Float[Tensor, "*B 3"]:
+def bins_to_euler(indices: Int[Tensor, "*B"], bins: int) -> Float[Tensor, "*B"]:
     """Bin centres in degrees, in ``[-180, 180)``."""
     return indices.float() * (360.0 / bins) - 180.0

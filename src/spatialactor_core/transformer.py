@@ -29,7 +29,7 @@ def rotate_pairs(x: Float[Tensor, "*B D"]) -> Float[Tensor, "*B D"]:
 
 
 def apply_rotary(
-    x: Float[Tensor, "*B D"], cos: Float[Tensor, "*B D"], sin: Float[Tensor, "*B D"]
+    x: Float[Tensor, "*B D"], cos: Float[Tensor, "*#B D"], sin: Float[Tensor, "*#B D"]
 ) -> Float[Tensor, "*B D"]:
     """``x * cos + rot(x) * sin`` (the paper's rotary equation; tables broadcast against ``x``)."""
     return x * cos + rotate_pairs(x) * sin

@@ -62,7 +62,8 @@ def test_checkpoint_of_another_architecture_is_refused(tmp_path) -> None:
     wider = build_policy(tiny_pipeline_config(fusion=SGMGateConfig(mid_channels=8)), REGISTRY)
     with pytest.raises(WeightsError, match=str(tmp_path)):
         load_policy_weights(wider, tmp_path)
-    with pytest.raises(WeightsError, match=r"fusion\.mlp\.s4\.0\.weight: checkpoint \(16, 32, 1, 1\) != policy \(8, 32, 1, 1\)"):
+    shapes = r"fusion\.mlp\.s4\.0\.weight: checkpoint \(16, 32, 1, 1\) != policy \(8, 32, 1, 1\)"
+    with pytest.raises(WeightsError, match=shapes):
         load_policy_weights(wider, tmp_path, check_config=False)
 
 

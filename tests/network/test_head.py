@@ -39,7 +39,8 @@ def test_lift_recovers_the_point_whose_projections_peak_the_heatmaps() -> None:
     ys, xs = torch.meshgrid(torch.arange(32) + 0.5, torch.arange(32) + 0.5, indexing="ij")
     d2 = (xs - uv[..., 0, 0, None, None]) ** 2 + (ys - uv[..., 0, 1, None, None]) ** 2  # (B, V, H, W)
     xyz = head.lift(-d2, obs)
-    cell = (torch.tensor(tiny_model_config().workspace_bounds[1]) - torch.tensor(tiny_model_config().workspace_bounds[0])) / 16
+    lo, hi = tiny_model_config().workspace_bounds
+    cell = (torch.tensor(hi) - torch.tensor(lo)) / 16
     assert ((xyz - target.xyz).abs() < cell).all()
 
 

@@ -41,6 +41,19 @@ def test_tables_layout_and_scale() -> None:
     assert_close(enc(tokens, xyz, (1, 1)), apply_rotary(tokens, *rotary3d_tables(3.0 * xyz, 6, 10000.0)))
 
 
+def test_width_not_divisible_by_six_leaves_the_remainder_unrotated() -> None:
+    # D = 512 (the paper): d = 170 dims per axis (85 frequencies), 510 rotated, the last 2 unrotated.
+    xyz = torch.tensor([0.3, -0.2, 0.5])
+    cos, sin = rotary3d_tables(xyz, 512, 10000.0)
+    assert_close(cos[-2:], torch.ones(2)) and assert_close(sin[-2:], torch.zeros(2))
+    omega_1 = 10000.0 ** (-2 / 170)
+    assert_close(cos[172:174], torch.full((2,), math.cos(omega_1 * -0.2)))  # y axis starts at 170
+    assert_close(cos[:170], rotary3d_tables(xyz, 510, 10000.0)[0][:170])
+    enc = Rotary3D(width=512, base=10000.0, on_features=True, scale=1.0)
+    tokens = torch.randn(1, 1, 512)
+    assert_close(enc(tokens, xyz.view(1, 1, 3), (1, 1))[..., -2:], tokens[..., -2:])
+
+
 def test_qk_mode_attention_logit_is_translation_invariant() -> None:
     enc = Rotary3D(width=48, base=10000.0, on_features=False, scale=1.0)
     tokens = torch.randn(1, 2, 48)

@@ -35,7 +35,7 @@ def test_neck_keeps_token_stride_level_and_matches_full_fpn() -> None:
     geo = {"s2": FeatureSpec(4, 2), "s4": FeatureSpec(6, 4), "s8": FeatureSpec(8, 8), "s16": FeatureSpec(10, 16)}
     sem = {"a": FeatureSpec(5, 4), "b": FeatureSpec(7, 16)}
     neck = FeatureNeck(sem, geo, neck_width=12, width=18, token_stride=4, image_size=32)
-    assert neck.levels == ["s4", "s8", "s16"] and neck.kept == "s4"
+    assert neck.levels == ["s4", "s8", "s16"] and neck.kept == "s4" and neck.unused == ["s2"]
     assert neck.semantic_of == {"s4": "a", "s8": "a", "s16": "b"}
     g = {n: torch.randn(2, s.channels, 32 // s.stride, 32 // s.stride) for n, s in geo.items()}
     s = {n: torch.randn(2, sp.channels, 32 // sp.stride, 32 // sp.stride) for n, sp in sem.items()}

@@ -113,9 +113,8 @@ def test_weights_round_trip(tmp_path: Path) -> None:
 def test_wrong_architecture_is_refused(tmp_path: Path) -> None:
     from transformers import Dinov2Config, Dinov2Model
 
-    Dinov2Model(Dinov2Config(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64)).save_pretrained(
-        tmp_path / "dino"
-    )
+    dino = Dinov2Config(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64)
+    Dinov2Model(dino).save_pretrained(tmp_path / "dino")
     tiny_clip_model(hidden=48).save_pretrained(tmp_path / "wide")
     ctx = make_ctx()
     with pytest.raises(WeightsError, match=r"dino.*'dinov2'.*CLIP tiny"):

@@ -34,7 +34,9 @@ def reference_encode(text: str) -> list[int]:
     ranks = {m: i for i, m in enumerate(merges)}
     vocab, _ = clip_vocab_and_merges()
     byte_enc = bytes_to_unicode()
-    pat = regex.compile(r"""<\|startoftext\|>|<\|endoftext\|>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+""")
+    pat = regex.compile(
+        r"""<\|startoftext\|>|<\|endoftext\|>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+"""
+    )
     ids = [vocab["<|startoftext|>"]]
     for piece in pat.findall(" ".join(text.lower().split())):
         word = [byte_enc[b] for b in piece.encode()]

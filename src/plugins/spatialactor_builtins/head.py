@@ -157,7 +157,8 @@ class HeatmapSE3Head(ActionHead):
         uv, _, in_front = project_points(repeat(pts, "b n c -> b v n c", v=v), obs.intrinsics, obs.cam_to_world)
         grid = rearrange(_normalised(uv, obs.image_size), "b v n c -> (b v) 1 n c")  # (B*V, 1, N, 2)
         flat = rearrange(logp, "b v h w -> (b v) 1 h w")  # (B*V, 1, H, W)
-        val = rearrange(F.grid_sample(flat, grid, align_corners=False, padding_mode="border"), "(b v) 1 1 n -> b v n", b=b)
+        val = F.grid_sample(flat, grid, align_corners=False, padding_mode="border")  # (B*V, 1, 1, N)
+        val = rearrange(val, "(b v) 1 1 n -> b v n", b=b)
         floor = logp.amin(dim=(-2, -1))[..., None]  # (B, V, 1)
         val = torch.where(_in_frame(uv, in_front, obs.image_size), val, floor)  # (B, V, N)
         return val.sum(dim=1)  # (B, N)
@@ -181,7 +182,9 @@ class HeatmapSE3Head(ActionHead):
         rot = sum(F.cross_entropy(out.rot_logits[:, a], target.rot_bins[:, a]) for a in range(3))
         grip = F.cross_entropy(out.gripper_logits, target.gripper_open)
         coll = F.cross_entropy(out.collision_logits, target.ignore_collision)
-        total = cfg.trans_weight * trans + cfg.rot_weight * rot + cfg.gripper_weight * grip + cfg.collision_weight * coll
+        total = (
+            cfg.trans_weight * trans + cfg.rot_weight * rot + cfg.gripper_weight * grip + cfg.collision_weight * coll
+        )
         return {"trans": trans, "rot": rot, "gripper": grip, "collision": coll, "total": total}
 
     def decode(self, out: HeadOutput) -> Action:

@@ -32,26 +32,32 @@ def rotary3d_tables(
 
     ``d = dim / 3`` dims per axis; ``omega_k = base^(-2k/d)`` for ``k = 0 .. d/2 - 1``; the angles
     ``omega_k * u`` for ``u`` in x, y, z are concatenated over the axes, and each angle serves one
-    feature pair ``(f_2i, f_2i+1)``, so it appears twice in a row.
+    feature pair ``(f_2i, f_2i+1)``, so it appears twice in a row. When ``dim`` is not a multiple
+    of 6 (the paper's D = 512), ``d`` is ``dim // 3`` rounded down to even and the last
+    ``dim - 3d`` features are left unrotated (cos 1, sin 0).
 
     Raises:
-        ValueError: ``dim`` is not divisible by 6.
+        ValueError: ``dim`` is odd or below 6.
     """
-    if dim % 6:
-        raise ValueError(f"rotary3d: width {dim} must be divisible by 6 (D/3 dims per axis, in pairs)")
-    d = dim // 3
+    if dim % 2 or dim < 6:
+        raise ValueError(f"rotary3d: width {dim} must be even and at least 6 (D/3 dims per axis, in pairs)")
+    d = dim // 3 // 2 * 2
     k = torch.arange(d // 2, device=xyz.device, dtype=xyz.dtype)  # (d/2,)
     omega = base ** (-2.0 * k / d)  # (d/2,)
     angles = rearrange(xyz[..., :, None] * omega, "... u k -> ... (u k)")  # (*B, 3*d/2): x, then y, then z
-    angles = repeat(angles, "... a -> ... (a two)", two=2)  # (*B, D)
-    return angles.cos(), angles.sin()
+    angles = repeat(angles, "... a -> ... (a two)", two=2)  # (*B, 3d)
+    cos, sin = angles.cos(), angles.sin()
+    if dim > 3 * d:
+        rest = angles.new_zeros(*angles.shape[:-1], dim - 3 * d)  # (*B, D - 3d): unrotated
+        cos, sin = torch.cat([cos, rest + 1], dim=-1), torch.cat([sin, rest], dim=-1)  # (*B, D)
+    return cos, sin
 
 
 class Rotary3D(PositionEncoding):
     """The paper's 3D rotary encoding, on token features (``features``) or on queries/keys (``qk``).
 
     Args:
-        width: token width ``D`` (divisible by 6).
+        width: token width ``D`` (even, at least 6).
         base: the frequency base lambda.
         on_features: True: rotate the token features in ``forward`` (the reference); False:
             ``forward`` is the identity and :meth:`qk_rotary` returns per-head tables.
@@ -60,8 +66,8 @@ class Rotary3D(PositionEncoding):
 
     def __init__(self, width: int, base: float, on_features: bool, scale: float) -> None:
         super().__init__()
-        if width % 6:
-            raise ValueError(f"posenc.rotary3d: width={width} must be divisible by 6")
+        if width % 2 or width < 6:
+            raise ValueError(f"posenc.rotary3d: width={width} must be even and at least 6")
         self.width, self.base, self.on_features, self.scale = width, base, on_features, scale
 
     def forward(
@@ -75,8 +81,8 @@ class Rotary3D(PositionEncoding):
     def qk_rotary(self, xyz: Float[Tensor, "N L 3"], head_dim: int) -> RotaryTables | None:
         if self.on_features:
             return None
-        if head_dim % 6:
-            raise ValueError(f"posenc.rotary3d (qk): head_dim={head_dim} must be divisible by 6")
+        if head_dim % 2 or head_dim < 6:
+            raise ValueError(f"posenc.rotary3d (qk): head_dim={head_dim} must be even and at least 6")
         cos, sin = rotary3d_tables(xyz * self.scale, head_dim, self.base)  # (N, L, Dh)
         return RotaryTables(cos=cos, sin=sin)
 
@@ -109,11 +115,11 @@ class NoPositionEncoding(PositionEncoding):
 
 
 def build_rotary3d(cfg: Rotary3DConfig, ctx: BuildContext) -> Rotary3D:
-    """Build ``posenc.rotary3d``; in ``qk`` mode the head width ``width / heads`` must divide by 6."""
+    """Build ``posenc.rotary3d``; in ``qk`` mode the head width ``width / heads`` must be even and >= 6."""
     head_dim = ctx.model.width // ctx.model.heads
-    if cfg.mode == "qk" and head_dim % 6:
+    if cfg.mode == "qk" and (head_dim % 2 or head_dim < 6):
         raise ValueError(
-            f"posenc.rotary3d: mode='qk' needs width/heads divisible by 6, got {ctx.model.width}/{ctx.model.heads}"
+            f"posenc.rotary3d: mode='qk' needs an even width/heads >= 6, got {ctx.model.width}/{ctx.model.heads}"
         )
     return Rotary3D(ctx.model.width, cfg.base, cfg.mode == "features", cfg.scale)
 

@@ -230,6 +230,7 @@ def generate_demos(
     camera_rig: dict | None = None,
     exact: bool = False,
     progress: bool = True,
+    variations: list[int] | None = None,
 ) -> dict[str, Any]:
     """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
 
@@ -243,6 +244,7 @@ def generate_demos(
         camera_rig: :class:`~spatialactor_core.sim.cameras.CameraRig` fields as a dict.
         exact: reconfigure at every reset (bit-reproducible episodes regardless of history).
         progress: show a tqdm progress bar.
+        variations: only these variation ids (default: all of each task).
 
     Returns:
         Summary: ``episodes`` (total on disk), ``new`` (this run), ``failed_attempts`` (this run),
@@ -284,6 +286,8 @@ def generate_demos(
     units = []
     for task_id in task_ids:
         for v in range(TASKS[task_id].NUM_VARIATIONS):
+            if variations is not None and v not in variations:
+                continue
             for i in range(per_variation):
                 if (task_id, f"v{v:02d}", f"i{i:04d}") in done:
                     continue

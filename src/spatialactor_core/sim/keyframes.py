@@ -12,7 +12,8 @@ A state ``t`` is a keyframe when (PerAct/RVT-style keypoint discovery, adapted t
 * ``t`` is the **last state** of the trajectory.
 
 Rest runs that begin at the reset state are not keyframes (nothing has happened yet), and a
-candidate whose TCP pose and gripper command equal the previous keyframe's is dropped (so the
+candidate whose TCP pose (within ``min_move``) and gripper command equal the previous keyframe's
+is dropped (so the
 last state is a keyframe unless it repeats the previous one).
 
 Each keyframe's target is the TCP pose at ``t`` (xyz, quat wxyz, robot-base frame) and the
@@ -66,6 +67,7 @@ def extract_keyframes(
     log: dict[str, np.ndarray],
     rest_speed: float = 0.02,
     contact_move: float = 0.005,
+    min_move: float = 0.01,
 ) -> list[Keyframe]:
     """Keyframes of one episode.
 
@@ -74,6 +76,8 @@ def extract_keyframes(
             actor poses in the same frame).
         rest_speed: joint-speed threshold (rad/s) of "arm at rest".
         contact_move: displacement (m) of a non-held object that marks a contact segment.
+        min_move: a candidate closer than this (m, and 0.05 rad) to the previous keyframe with the
+            same gripper command is dropped.
 
     Returns:
         Keyframes in time order.
@@ -103,7 +107,7 @@ def extract_keyframes(
     keyframes: list[Keyframe] = []
     prev = 0
     for t in sorted(set(candidates)):
-        same_pose = np.linalg.norm(tcp[t, :3] - tcp[prev, :3]) < 1e-3 and _quat_angle(tcp[t, 3:], tcp[prev, 3:]) < 1e-2
+        same_pose = np.linalg.norm(tcp[t, :3] - tcp[prev, :3]) < min_move and _quat_angle(tcp[t, 3:], tcp[prev, 3:]) < 0.05
         if same_pose and grip[t] == grip[prev] and (keyframes or t < n - 1):
             continue  # nothing happened since the previous keyframe
         closes = bool(np.any((grip[prev + 1 : t + 1] < 0) & changed[prev + 1 : t + 1]))

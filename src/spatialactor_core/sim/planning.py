@@ -52,6 +52,7 @@ class ChainPlanner:
             joint_acc_limits=joint_acc_limits,
         )
         self.gripper_open = True
+        self.closed_state = float(self.solver.CLOSED)
 
     # ------------------------------------------------------------------ planning
     def qpos(self) -> np.ndarray:
@@ -105,7 +106,7 @@ class ChainPlanner:
             return
         if len(result["position"]) == 0:
             result = {"position": self.qpos()[None, :ARM_DOF], "velocity": np.zeros((1, ARM_DOF))}
-        self.solver.gripper_state = self.solver.OPEN if self.gripper_open else self.solver.CLOSED
+        self.solver.gripper_state = self.solver.OPEN if self.gripper_open else self.closed_state
         self.solver.follow_path(result, refine_steps=refine_steps)
 
     def move_screw(self, pose, refine_steps: int = 0) -> None:
@@ -131,7 +132,10 @@ class ChainPlanner:
         if open_:
             self.solver.open_gripper(t=steps)
         else:
-            self.solver.close_gripper(t=steps, gripper_state=closed_state)
+            if closed_state is None:
+                closed_state = getattr(self.base_env, "GRIPPER_CLOSED", self.solver.CLOSED)
+            self.closed_state = float(closed_state)
+            self.solver.close_gripper(t=steps, gripper_state=self.closed_state)
 
     # ------------------------------------------------------------------ collisions
     def set_collision_points(self, points: np.ndarray | None) -> None:

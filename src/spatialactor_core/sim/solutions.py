@@ -131,6 +131,161 @@ def solve_stack_color_cube(env, planner: ChainPlanner) -> None:
     planner.set_gripper(True)
 
 
+def _down_pose(xyz, yaw: float):
+    """TCP pose pointing down (``z`` axis to the floor) with closing axis at ``yaw`` + 90 deg."""
+    import sapien
+
+    return sapien.Pose(list(xyz), [0.0, np.cos(yaw / 2), np.sin(yaw / 2), 0.0])
+
+
+def solve_push_cube_to_target(env, planner: ChainPlanner) -> None:
+    base = env.unwrapped
+    cube = base.cube.pose.sp.p
+    goal = base.target_disc.pose.sp.p
+    d = (goal - cube)[:2]
+    d = d / np.linalg.norm(d)
+    yaw = float(np.arctan2(d[1], d[0]))  # closing axis across the push direction: flat face pushes
+    h = base.cube_half
+    behind = np.r_[cube[:2] - d * (h + 0.035), h]
+    end = np.r_[goal[:2] - d * (h + 0.012), h]
+    chain = [_down_pose(behind + [0, 0, 0.06], yaw), _down_pose(behind, yaw), _down_pose(end, yaw)]
+    planner.set_gripper(False)
+    if not planner.check_chain(chain):
+        raise PlanningFailed("push chain not plannable")
+    for pose in chain:
+        planner.move_screw(pose)
+
+
+def solve_pull_color_cube(env, planner: ChainPlanner) -> None:
+    base = env.unwrapped
+    cube = base.obj.pose.sp.p
+    h = base.cube_half
+    q = base.agent.tcp.pose.sp.q
+    import sapien
+
+    front = cube + np.array([h + 0.035, 0, 0])
+    chain = [
+        sapien.Pose(front + [0, 0, 0.06], q),
+        sapien.Pose(np.r_[front[:2], h], q),
+        sapien.Pose(np.r_[front[0] - base.PULL_DISTANCE - 0.03, front[1], h], q),
+    ]
+    planner.set_gripper(False)
+    if not planner.check_chain(chain):
+        raise PlanningFailed("pull chain not plannable")
+    for pose in chain:
+        planner.move_screw(pose)
+
+
+def solve_place_color_sphere(env, planner: ChainPlanner) -> None:
+    import sapien
+
+    base = env.unwrapped
+    sphere = base.obj
+    neighbours = [base.distractor.pose.sp.p, base.bin.pose.sp.p]
+    grasp = _sp(_top_grasp(env, sphere))
+    goal = base.bin.pose.sp.p + np.array([0, 0, base.block_half_size[0] + base.radius + 0.005])
+
+    def chain(g):
+        lift = _lift(g, 0.1)
+        offset = g.p - sphere.pose.sp.p
+        return [g * _sp_offset(-0.05), g, lift, sapien.Pose(goal + offset + [0, 0, 0.03], lift.q), sapien.Pose(goal + offset, lift.q)]
+
+    yaws = tuple(np.pi / 4 + a for a in (0.0, np.pi / 2, -np.pi / 2, np.pi))
+    grasp = _choose_grasp(planner, grasp, neighbours, chain, yaws=yaws)
+    reach, _, lift, _, _ = chain(grasp)
+    planner.move_screw(reach)
+    planner.move_screw(grasp)
+    planner.set_gripper(False)
+    planner.move_screw(lift)
+    offset = base.agent.tcp.pose.sp.p - sphere.pose.sp.p
+    above, place = sapien.Pose(goal + offset + [0, 0, 0.03], lift.q), sapien.Pose(goal + offset, lift.q)
+    if not planner.check_chain([above, place]):
+        raise PlanningFailed("cannot reach the bin")
+    planner.move_screw(above)
+    planner.move_screw(place)
+    planner.set_gripper(True)
+
+
+def solve_lift_peg_upright(env, planner: ChainPlanner) -> None:
+    """ManiSkill's LiftPegUpright solution with chain checks."""
+    import sapien
+
+    base = env.unwrapped
+    grasp = _sp(_top_grasp(env, base.peg)) * sapien.Pose([0.10, 0, 0])
+    reach = grasp * _sp_offset(-0.05)
+    lift = sapien.Pose([0, 0, 0.30]) * grasp
+    theta = np.pi / 10
+    upright = lift * sapien.Pose(q=[np.cos(theta), 0, np.sin(theta), 0])
+    lower = sapien.Pose([0, 0, -0.10]) * upright
+    if not planner.check_chain([reach, grasp, lift, upright, lower]):
+        raise PlanningFailed("lift-peg chain not plannable")
+    planner.move_screw(reach)
+    planner.move_screw(grasp)
+    planner.set_gripper(False)
+    for pose in (lift, upright, lower):
+        planner.move_screw(pose)
+    planner.set_gripper(True)
+
+
+def solve_peg_insertion_side(env, planner: ChainPlanner) -> None:
+    """ManiSkill's PegInsertionSide solution (grasp, align, 3 refinements, insert), chain-checked."""
+    import sapien
+
+    base = env.unwrapped
+    half_len = base.peg_half_sizes[0, 0].item()
+    grasp = _sp(_top_grasp(env, base.peg)) * sapien.Pose([-max(0.05, half_len / 2 + 0.01), 0, 0])
+    reach = grasp * _sp_offset(-0.05)
+    peg_init = base.peg.pose.sp
+    goal = _sp(base.goal_pose)
+    insert = goal * peg_init.inv() * grasp
+    offset = sapien.Pose([-0.01 - half_len, 0, 0])
+    pre_insert = insert * offset
+    if not planner.check_chain([reach, grasp, pre_insert, insert * sapien.Pose([0.05, 0, 0])]):
+        raise PlanningFailed("peg-insertion chain not plannable")
+    planner.move_screw(reach)
+    planner.move_screw(grasp)
+    planner.set_gripper(False)
+    planner.move_screw(pre_insert)
+    for _ in range(3):
+        delta = goal * offset * base.peg.pose.sp.inv()
+        pre_insert = delta * pre_insert
+        planner.move_screw(pre_insert)
+    planner.move_screw(insert * sapien.Pose([0.05, 0, 0]))
+
+
+def solve_plug_charger(env, planner: ChainPlanner) -> None:
+    """ManiSkill's PlugCharger solution (angled grasp, align, refine, insert), chain-checked."""
+    import sapien
+    import trimesh
+    from mani_skill.examples.motionplanning.base_motionplanner.utils import compute_grasp_info_by_obb
+    from transforms3d.euler import euler2quat
+
+    base = env.unwrapped
+    obb = trimesh.primitives.Box(
+        extents=np.array(base._base_size) * 2, transform=base.charger_base_pose.sp.to_transformation_matrix()
+    )
+    approaching = np.array([0, 0, -1])
+    target_closing = base.agent.tcp.pose.sp.to_transformation_matrix()[:3, 1]
+    info = compute_grasp_info_by_obb(obb, approaching=approaching, target_closing=target_closing, depth=FINGER_LENGTH)
+    grasp = base.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+    grasp = _sp(grasp) * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
+    reach = grasp * _sp_offset(-0.05)
+    if not planner.check_chain([reach, grasp]):
+        raise PlanningFailed("charger grasp not plannable")
+    planner.move_screw(reach)
+    planner.move_screw(grasp)
+    planner.set_gripper(False)
+    goal = _sp(base.goal_pose)
+    rel = base.charger.pose.sp.inv() * base.agent.tcp.pose.sp
+    pre_insert = goal * sapien.Pose([-0.05, 0.0, 0.0]) * rel
+    insert = goal * rel
+    if not planner.check_chain([pre_insert, insert]):
+        raise PlanningFailed("charger insertion not plannable")
+    planner.move_screw(pre_insert)
+    planner.move_screw(pre_insert, refine_steps=5)
+    planner.move_screw(insert)
+
+
 def _sp_offset(dz: float):
     import sapien
 
@@ -140,6 +295,12 @@ def _sp_offset(dz: float):
 SOLUTIONS: dict[str, Callable] = {
     "SA-PickColorCube-v1": solve_pick_color_cube,
     "SA-StackColorCube-v1": solve_stack_color_cube,
+    "SA-PushCubeToTarget-v1": solve_push_cube_to_target,
+    "SA-PullColorCube-v1": solve_pull_color_cube,
+    "SA-PlaceColorSphere-v1": solve_place_color_sphere,
+    "SA-LiftPegUpright-v1": solve_lift_peg_upright,
+    "SA-PegInsertionSide-v1": solve_peg_insertion_side,
+    "SA-PlugCharger-v1": solve_plug_charger,
 }
 
 
@@ -157,4 +318,9 @@ def solve(env, planner: ChainPlanner | None = None) -> None:
     SOLUTIONS[task_id](env, planner)
 
 
-_PLANNER_KWARGS: dict[str, dict] = {}
+_PLANNER_KWARGS: dict[str, dict] = {
+    # the bundled solutions slow the arm down for these tasks
+    "SA-LiftPegUpright-v1": {"joint_vel_limits": 0.75, "joint_acc_limits": 0.75},
+    "SA-PegInsertionSide-v1": {"joint_vel_limits": 0.75, "joint_acc_limits": 0.75},
+    "SA-PlugCharger-v1": {"joint_vel_limits": 0.5, "joint_acc_limits": 0.5},
+}

@@ -8,6 +8,12 @@ SUITES: dict[str, list[str]] = {
     "core": [
         "SA-PickColorCube-v1",
         "SA-StackColorCube-v1",
+        "SA-PushCubeToTarget-v1",
+        "SA-PullColorCube-v1",
+        "SA-PlaceColorSphere-v1",
+        "SA-LiftPegUpright-v1",
+        "SA-PegInsertionSide-v1",
+        "SA-PlugCharger-v1",
     ],
     "smoke": ["SA-PickColorCube-v1"],
 }

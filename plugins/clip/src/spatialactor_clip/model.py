@@ -112,7 +112,8 @@ def load_hf_checkpoint(cls: type, path: Path, *, owner: str, expected: str) -> A
 
 
 def _check_dims(config: Any, reference: Any, keys: Sequence[str], *, path: Path, owner: str, expected: str) -> None:
-    diff = {k: (getattr(config, k, None), getattr(reference, k)) for k in keys if getattr(config, k, None) != getattr(reference, k)}
+    got = {k: getattr(config, k, None) for k in keys}
+    diff = {k: (got[k], getattr(reference, k)) for k in keys if got[k] != getattr(reference, k)}
     if diff:
         shown = ", ".join(f"{k}={got} (expected {want})" for k, (got, want) in diff.items())
         raise WeightsError(f"{owner}: {path} holds another architecture than {expected}: {shown}")
@@ -164,7 +165,9 @@ class ClipTextTower(nn.Module):
         """Set the mode; a frozen tower stays in eval mode."""
         return super().train(mode and not self.frozen)
 
-    def forward(self, instruction: list[str], device: torch.device) -> tuple[Float[Tensor, "B L D"], Bool[Tensor, "B L"]]:
+    def forward(
+        self, instruction: list[str], device: torch.device
+    ) -> tuple[Float[Tensor, "B L D"], Bool[Tensor, "B L"]]:
         """Tokens ``(B, max_length, D)`` and their mask (True = a real token, start and end included)."""
         enc = self.tokenizer(
             list(instruction), padding="max_length", truncation=True, max_length=self.max_length, return_tensors="pt"

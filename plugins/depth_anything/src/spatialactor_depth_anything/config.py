@@ -34,7 +34,7 @@ class BackboneSize(NamedTuple):
 
 
 DA_VARIANTS: dict[str, BackboneSize] = {
-    "tiny": BackboneSize(32, 4, 2, 14, (1, 3)),
+    "tiny": BackboneSize(32, 5, 2, 14, (0, 1, 2, 3, 4)),
     "vits": BackboneSize(384, 12, 6, 14, (3, 5, 7, 9, 11)),
     "vitb": BackboneSize(768, 12, 12, 14, (3, 5, 7, 9, 11)),  # the reference code's taps
     "vitl": BackboneSize(1024, 24, 16, 14, (7, 11, 15, 19, 23)),  # same relative depths as vitb
@@ -42,10 +42,14 @@ DA_VARIANTS: dict[str, BackboneSize] = {
 """DINOv2 encoders of Depth Anything (v1 and v2 use the same ones)."""
 
 ZOE_VARIANTS: dict[str, BackboneSize] = {
-    "tiny": BackboneSize(32, 4, 2, 16, (1, 3)),
-    "nk": BackboneSize(1024, 24, 16, 16, (5, 11, 17, 23)),  # the blocks ZoeDepth's own neck reads
+    "tiny": BackboneSize(32, 5, 2, 16, (0, 1, 2, 3, 4)),
+    "nk": BackboneSize(1024, 24, 16, 16, (7, 11, 15, 19, 23)),  # as vitl: five levels, like the reference
 }
-"""BEiT encoders of ZoeDepth."""
+"""BEiT encoders of ZoeDepth.
+
+Every variant taps five blocks by default, so that the expert pairs with a five-level geometry
+pyramid (the reference's ResNet-50 scales) whichever variant is chosen; ``tiny()`` taps two.
+"""
 
 
 class ViTExpertConfig(DepthExpertConfig):
@@ -96,7 +100,7 @@ class ViTExpertConfig(DepthExpertConfig):
 class DepthAnythingV2Config(ViTExpertConfig):
     """Depth Anything V2: only its DINOv2 encoder (no DPT head), frozen; maps of stride ~14.
 
-    Default taps: vits/vitb (3, 5, 7, 9, 11), vitl (7, 11, 15, 19, 23), tiny (1, 3). ``weights``: a
+    Default taps: vits/vitb (3, 5, 7, 9, 11), vitl (7, 11, 15, 19, 23), tiny (0, 1, 2, 3, 4). ``weights``: a
     ``DepthAnythingForDepthEstimation`` directory saved with ``save_pretrained``.
     """
 
@@ -114,8 +118,9 @@ class DepthAnythingV1Config(ViTExpertConfig):
 class ZoeDepthConfig(ViTExpertConfig):
     """ZoeDepth: only its BEiT encoder (no metric-bins head), frozen; maps of stride 16.
 
-    Default taps: nk (5, 11, 17, 23), tiny (1, 3). ``weights``: a ``ZoeDepthForDepthEstimation``
-    directory saved with ``save_pretrained``.
+    Default taps: nk (7, 11, 15, 19, 23), tiny (0, 1, 2, 3, 4). (ZoeDepth's own neck reads blocks
+    5, 11, 17, 23: set ``layer_ids`` to those and pair with a four-level geometry pyramid if wanted.)
+    ``weights``: a ``ZoeDepthForDepthEstimation`` directory saved with ``save_pretrained``.
     """
 
     sizes: ClassVar[dict[str, BackboneSize]] = ZOE_VARIANTS

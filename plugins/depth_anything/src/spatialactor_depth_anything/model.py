@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -41,7 +41,6 @@ __all__ = [
     "ZoeDepthExpert",
     "depth_anything_config",
     "load_expert_checkpoint",
-    "make_expert",
     "zoedepth_config",
 ]
 
@@ -63,8 +62,8 @@ _DA_NECK = {
     "vitl": ((256, 512, 1024, 1024), 256),
 }
 _DA_HEAD_TAPS = {  # stage indices (1-based) of the upstream configs
-    "v1": {"tiny": (1, 2, 3, 4), "vits": (9, 10, 11, 12), "vitb": (9, 10, 11, 12), "vitl": (21, 22, 23, 24)},
-    "v2": {"tiny": (1, 2, 3, 4), "vits": (3, 6, 9, 12), "vitb": (3, 6, 9, 12), "vitl": (5, 12, 18, 24)},
+    "v1": {"tiny": (2, 3, 4, 5), "vits": (9, 10, 11, 12), "vitb": (9, 10, 11, 12), "vitl": (21, 22, 23, 24)},
+    "v2": {"tiny": (2, 3, 4, 5), "vits": (3, 6, 9, 12), "vitb": (3, 6, 9, 12), "vitl": (5, 12, 18, 24)},
 }
 
 
@@ -88,7 +87,7 @@ def depth_anything_config(version: str, variant: str) -> DepthAnythingConfig:
 def zoedepth_config(variant: str) -> HFZoeDepthConfig:
     """The upstream config of ZoeDepth at ``variant`` (nk: NYU + KITTI bins; full model, heads included)."""
     size = ZOE_VARIANTS[variant]
-    taps = [6, 12, 18, 24] if variant == "nk" else [1, 2, 3, 4]
+    taps = [6, 12, 18, 24] if variant == "nk" else [2, 3, 4, 5]
     backbone = BeitConfig(
         hidden_size=size.hidden, num_hidden_layers=size.blocks, num_attention_heads=size.heads,
         intermediate_size=4 * size.hidden, patch_size=size.patch, image_size=384 if variant == "nk" else 64,
@@ -108,7 +107,9 @@ def zoedepth_config(variant: str) -> HFZoeDepthConfig:
     )  # fmt: skip
 
 
-def load_expert_checkpoint(path: str | Path, *, model_type: str | None = None, owner: str = "depth expert") -> PreTrainedModel:
+def load_expert_checkpoint(
+    path: str | Path, *, model_type: str | None = None, owner: str = "depth expert"
+) -> PreTrainedModel:
     """Load a full depth model saved with ``save_pretrained`` (for the policy or for depth pretraining).
 
     Args:
@@ -138,7 +139,8 @@ def load_expert_checkpoint(path: str | Path, *, model_type: str | None = None, o
     try:
         model, info = CHECKPOINT_CLASSES[found].from_pretrained(path, local_files_only=True, output_loading_info=True)
     except Exception as exc:  # noqa: BLE001 - transformers raises OSError, ValueError, RuntimeError, ...
-        raise WeightsError(f"{owner}: cannot load {path} as {found!r}: {type(exc).__name__}: {str(exc)[:300]}") from None
+        detail = f"{type(exc).__name__}: {str(exc)[:300]}"
+        raise WeightsError(f"{owner}: cannot load {path} as {found!r}: {detail}") from None
     bad = {k: sorted(map(str, info.get(k) or ()))[:5] for k in ("missing_keys", "mismatched_keys")}
     if any(bad.values()):
         raise WeightsError(f"{owner}: {path} does not match its {found!r} config: {bad}")
@@ -182,8 +184,6 @@ class ViTTapExpert(DepthExpert):
         layer_ids: Sequence[int],
         image_size: int,
         input_size: int | None,
-        mean: Sequence[float],
-        std: Sequence[float],
         freeze: bool,
     ) -> None:
         super().__init__()
@@ -192,15 +192,15 @@ class ViTTapExpert(DepthExpert):
         self.layer_ids, self.input_size, self._frozen = tuple(layer_ids), input_size, freeze
         owner, attr = _blocks(backbone)
         setattr(owner, attr, getattr(owner, attr)[: max(self.layer_ids) + 1])
-        emb = getattr(backbone, "embeddings", None) or backbone.beit.embeddings
+        emb = backbone.beit.embeddings if hasattr(backbone, "beit") else backbone.embeddings
         if getattr(emb, "mask_token", None) is not None:
             emb.mask_token = None  # only used for masked-image pretraining; never reaches an output
         self.backbone = backbone
         self.norm = backbone.layernorm if getattr(cfg, "apply_layernorm", False) else None
         if hasattr(backbone, "beit"):
             backbone.beit.layernorm = nn.Identity()  # BEiT's backbone outputs are un-normed
-        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_mean", torch.tensor(self.mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(self.std).view(1, 3, 1, 1), persistent=False)
         grid = self._resized(image_size) // self.patch
         self._specs = {f"layer{i}": FeatureSpec(width, max(1, round(image_size / grid))) for i in self.layer_ids}
         if freeze:
@@ -221,6 +221,45 @@ class ViTTapExpert(DepthExpert):
         """Set the mode; a frozen expert stays in eval mode whatever the policy asks."""
         return super().train(mode and not self._frozen)
 
+    model_type: ClassVar[str]
+    sizes: ClassVar[Mapping[str, BackboneSize]]
+    mean: ClassVar[tuple[float, float, float]]
+    std: ClassVar[tuple[float, float, float]]
+
+    @classmethod
+    def upstream_config(cls, variant: str) -> Any:
+        """The transformers config of the full upstream model at ``variant``."""
+        raise NotImplementedError
+
+    @classmethod
+    def create(
+        cls,
+        variant: str,
+        *,
+        layer_ids: Sequence[int],
+        image_size: int,
+        input_size: int | None = None,
+        weights: Path | None = None,
+        freeze: bool = True,
+        owner: str = "depth expert",
+    ) -> ViTTapExpert:
+        """Random init (the backbone alone, from the variant's config) or the backbone of a checkpoint.
+
+        Raises:
+            WeightsError: ``weights`` is missing, of another architecture or of another variant.
+        """
+        size = cls.sizes[variant]
+        if weights is None:
+            from transformers import AutoBackbone
+
+            backbone = AutoBackbone.from_config(cls.upstream_config(variant).backbone_config).eval()
+        else:
+            model = load_expert_checkpoint(weights, model_type=cls.model_type, owner=owner)
+            _check_backbone(model.backbone.config, size, path=Path(weights), owner=owner,
+                            expected=f"{cls.__name__} {variant!r}")  # fmt: skip
+            backbone = model.backbone
+        return cls(backbone, layer_ids=layer_ids, image_size=image_size, input_size=input_size, freeze=freeze)
+
     def _resized(self, side: int) -> int:
         return self.input_size or max(self.patch, round(side / self.patch) * self.patch)
 
@@ -233,7 +272,7 @@ class ViTTapExpert(DepthExpert):
         size = (self._resized(rgb.shape[-2]), self._resized(rgb.shape[-1]))
         if size != tuple(rgb.shape[-2:]):
             rgb = F.interpolate(rgb, size=size, mode="bilinear", align_corners=False)  # (N, 3, H', W')
-        x = (rgb - self.mean) / self.std
+        x = (rgb - self.pixel_mean) / self.pixel_std
         h, w = size[0] // self.patch, size[1] // self.patch
         hidden = self.backbone(pixel_values=x, output_hidden_states=True).hidden_states  # [embeddings, block 0, ...]
         out = {}
@@ -249,46 +288,30 @@ class ViTTapExpert(DepthExpert):
 class DepthAnythingV2Expert(ViTTapExpert):
     """Depth Anything V2's DINOv2 encoder as a depth expert."""
 
+    model_type: ClassVar[str] = "depth_anything"
+    sizes: ClassVar[Mapping[str, BackboneSize]] = DA_VARIANTS
+    mean, std = IMAGENET_MEAN, IMAGENET_STD
 
-class DepthAnythingV1Expert(ViTTapExpert):
-    """Depth Anything (v1)'s DINOv2 encoder as a depth expert."""
+    @classmethod
+    def upstream_config(cls, variant: str) -> Any:
+        return depth_anything_config("v2", variant)
+
+
+class DepthAnythingV1Expert(DepthAnythingV2Expert):
+    """Depth Anything (v1)'s DINOv2 encoder as a depth expert (same encoders as v2)."""
+
+    @classmethod
+    def upstream_config(cls, variant: str) -> Any:
+        return depth_anything_config("v1", variant)
 
 
 class ZoeDepthExpert(ViTTapExpert):
     """ZoeDepth's BEiT encoder as a depth expert."""
 
+    model_type: ClassVar[str] = "zoedepth"
+    sizes: ClassVar[Mapping[str, BackboneSize]] = ZOE_VARIANTS
+    mean, std = BEIT_MEAN, BEIT_STD
 
-def make_expert(
-    family: str,
-    variant: str,
-    *,
-    layer_ids: Sequence[int],
-    image_size: int,
-    input_size: int | None,
-    weights: Path | None,
-    freeze: bool,
-    owner: str,
-) -> ViTTapExpert:
-    """Build an expert of ``family`` ("depth_anything_v1", "depth_anything_v2" or "zoedepth").
-
-    Raises:
-        WeightsError: ``weights`` is missing, of another architecture or of another variant.
-    """
-    if family == "zoedepth":
-        cls, size, mean, std, model_type = ZoeDepthExpert, ZOE_VARIANTS[variant], BEIT_MEAN, BEIT_STD, "zoedepth"
-        config: Any = zoedepth_config(variant)
-    else:
-        version = family.rsplit("_", 1)[-1]
-        cls = DepthAnythingV1Expert if version == "v1" else DepthAnythingV2Expert
-        size, mean, std, model_type = DA_VARIANTS[variant], IMAGENET_MEAN, IMAGENET_STD, "depth_anything"
-        config = depth_anything_config(version, variant)
-    if weights is None:
-        from transformers import AutoBackbone
-
-        backbone = AutoBackbone.from_config(config.backbone_config).eval()
-    else:
-        model = load_expert_checkpoint(weights, model_type=model_type, owner=owner)
-        _check_backbone(model.backbone.config, size, path=Path(weights), owner=owner, expected=f"{family} {variant}")
-        backbone = model.backbone
-    return cls(backbone, layer_ids=layer_ids, image_size=image_size, input_size=input_size, mean=mean, std=std,
-               freeze=freeze)  # fmt: skip
+    @classmethod
+    def upstream_config(cls, variant: str) -> Any:
+        return zoedepth_config(variant)

@@ -62,6 +62,8 @@ class LanguageTaskMixin:
     INSTRUCTION_TEMPLATE: ClassVar[str]
     VARIATION_DOC: ClassVar[str] = ""
     """Human-readable description of what varies (docs/tasks.md)."""
+    GRIPPER_CLOSED: ClassVar[float] = -1.0
+    """Gripper command used to close (the solution and the keyframe executor both use it)."""
 
     def __init__(
         self,

@@ -1,0 +1,36 @@
+"""CLI wiring of ``demos`` and ``eval`` (no simulator)."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from spatialactor_core.sim.cli import add_subcommands
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="spatialactor")
+    add_subcommands(p.add_subparsers(dest="cmd"))
+    return p
+
+
+@pytest.mark.parametrize("cmd", ["demos", "eval"])
+def test_help(cmd, capsys):
+    with pytest.raises(SystemExit) as e:
+        _parser().parse_args([cmd, "--help"])
+    assert e.value.code == 0
+    assert "--suite" in capsys.readouterr().out
+
+
+def test_bad_suite_is_one_line_error(capsys):
+    args = _parser().parse_args(["demos", "--suite", "nope", "--per-variation", "1", "--out", "x"])
+    assert args.func(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--suite" in err and "core" in err
+
+
+def test_missing_checkpoint(capsys, tmp_path):
+    args = _parser().parse_args(["eval", "--policy", str(tmp_path / "m.pt"), "--suite", "smoke"])
+    assert args.func(args) == 2
+    assert "m.pt" in capsys.readouterr().err

@@ -1,0 +1,192 @@
+"""Real ManiSkill (CPU physics + lavapipe rendering) tests of the simulation package."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+pytestmark = pytest.mark.sim
+
+pytest.importorskip("mani_skill")
+
+TASK = "SA-PickColorCube-v1"
+
+
+@pytest.fixture(scope="module")
+def env():
+    from spatialactor_core.sim.demos import make_env
+    from spatialactor_core.sim.observation import warm_renderer
+    from spatialactor_core.sim.recording import StepLog
+
+    e = StepLog(make_env(TASK))
+    e.reset(seed=0)
+    warm_renderer(e)
+    yield e
+    e.close()
+
+
+_DIGEST = textwrap.dedent(
+    """
+    import hashlib, sys
+    from spatialactor_core.sim.demos import make_env
+    from spatialactor_core.sim.observation import capture
+    env = make_env("SA-PickColorCube-v1")
+    env.reset(seed=7, options={"variation": 3})
+    obs = capture(env)
+    h = hashlib.sha256(obs.rgb.numpy().tobytes() + obs.depth.numpy().tobytes() + obs.proprio.numpy().tobytes())
+    print(h.hexdigest(), env.unwrapped.instruction)
+    """
+)
+
+
+def test_same_seed_same_bytes_across_processes(env):
+    from spatialactor_core.sim.observation import capture
+
+    outs = [subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout.split("\n")[-2] for _ in range(2)]
+    assert outs[0] == outs[1]
+    assert outs[0].endswith(env.unwrapped.instruction) or "cube" in outs[0]
+    env.reset(seed=7, options={"variation": 3})
+    obs = capture(env)
+    h = hashlib.sha256(obs.rgb.numpy().tobytes() + obs.depth.numpy().tobytes() + obs.proprio.numpy().tobytes())
+    assert outs[0].split()[0] == h.hexdigest()  # the reset state is history-independent
+
+
+def test_variation_forcing_and_state_dict(env):
+    _, info = env.reset(seed=3, options={"variation": 5})
+    base = env.unwrapped
+    assert info["variation"] == base.variation_id == 5
+    assert info["instruction"] == base.instruction == "pick up the magenta cube"
+    state = base.get_state_dict()
+    env.reset(seed=4, options={"variation": 1})
+    base.set_state_dict(state)
+    assert base.instruction == "pick up the magenta cube"
+    with pytest.raises(ValueError, match="variation"):
+        env.reset(seed=0, options={"variation": 8})
+
+
+def test_unprojected_depth_hits_the_cube(env):
+    from spatialactor_core.geometry import project_points, unproject_depth
+    from spatialactor_core.sim.observation import capture, pose_to_base
+
+    env.reset(seed=11, options={"variation": 2})
+    base = env.unwrapped
+    obs = capture(env)
+    cube = base.target_cube
+    h = base.cube_half_sizes[0]
+    centre, _ = pose_to_base(base, cube.pose)
+    top = torch.as_tensor(centre + np.array([0, 0, h], dtype=np.float32))[None]  # (1, 3)
+    xyz = unproject_depth(obs.depth[0], obs.intrinsics[0], obs.cam_to_world[0])  # (V, 3, H, W)
+    checked = 0
+    for v in range(obs.num_views):
+        uv, _, front = project_points(top, obs.intrinsics[0, v], obs.cam_to_world[0, v])
+        u, w = int(uv[0, 0]), int(uv[0, 1])
+        if not (front[0] and 0 <= u < 128 and 0 <= w < 128) or obs.depth[0, v, 0, w, u] == 0:
+            continue
+        p = xyz[v, :, w, u].numpy()
+        if abs(p[2] - top[0, 2].item()) > 0.01:
+            continue  # occluded (e.g. by the gripper in the wrist view)
+        assert abs(p[2] - top[0, 2].item()) < 0.003, (v, p)
+        assert np.all(np.abs(p[:2] - centre[:2]) < h + 0.003), (v, p, centre)
+        checked += 1
+    assert checked >= 2
+
+
+def test_planning_failure_is_a_failure_not_a_crash(env):
+    from spatialactor_core.interfaces.types import Action
+    from spatialactor_core.sim.executor import KeyframeExecutor
+
+    env.reset(seed=0)
+    ex = KeyframeExecutor(env, max_keyframes=2)
+    ex.reset()
+    far = Action(
+        xyz=torch.tensor([[3.0, 0.0, 0.5]]), quat=torch.tensor([[0.0, 1.0, 0.0, 0.0]]),
+        gripper_open=torch.tensor([True]), ignore_collision=torch.tensor([False]),
+    )
+    assert ex.execute(far).status == "planning_failed"
+    nan = Action(far.xyz * float("nan"), far.quat, far.gripper_open, far.ignore_collision)
+    assert ex.execute(nan).status == "invalid_action"
+    assert ex.execute(far).status == "keyframe_limit"
+
+
+class _Unreachable:
+    def reset(self, task, instruction):
+        pass
+
+    def act(self, obs):
+        from spatialactor_core.interfaces.types import Action
+
+        return Action(torch.tensor([[3.0, 0.0, 0.5]]), torch.tensor([[0.0, 1.0, 0.0, 0.0]]), torch.tensor([True]), torch.tensor([True]))
+
+
+def test_oracle_success_and_resume(tmp_path):
+    from spatialactor_core.sim.evaluate import evaluate
+    from spatialactor_core.sim.policies import OraclePolicy
+
+    out = tmp_path / "eval"
+    evaluate(OraclePolicy, TASK, episodes=2, seeds=[0], out_dir=out, policy_name="oracle", progress=False, stop_after=1)
+    first = json.loads((out / "results.json").read_text())["episodes"]
+    assert list(first) == [f"{TASK}|0|0"]
+    summary = evaluate(OraclePolicy, TASK, episodes=2, seeds=[0], out_dir=out, policy_name="oracle", progress=False, videos=2)
+    eps = json.loads((out / "results.json").read_text())["episodes"]
+    assert sorted(eps) == [f"{TASK}|0|0", f"{TASK}|0|1"]
+    assert eps[f"{TASK}|0|0"] == first[f"{TASK}|0|0"]  # not re-run
+    assert all(e["success"] for e in eps.values())
+    assert summary["tasks"][TASK]["mean"] == 1.0
+    assert f"| {TASK} | 100.0" in (out / "results.md").read_text()
+    assert list((out / "videos").glob("*.mp4"))
+    with pytest.raises(ValueError, match="policy"):
+        evaluate(OraclePolicy, TASK, episodes=2, seeds=[0], out_dir=out, policy_name="other", progress=False)
+
+    bad = tmp_path / "bad"
+    s = evaluate(_Unreachable, TASK, episodes=1, seeds=[0], out_dir=bad, policy_name="unreachable", progress=False)
+    rec = json.loads((bad / "results.json").read_text())["episodes"][f"{TASK}|0|0"]
+    assert rec["status"] == "planning_failed" and not rec["success"] and s["mean"] == 0.0
+
+
+def test_demos_keyframes_resume_and_dataset(tmp_path):
+    from spatialactor_core.data.dataset import KeyframeDataset, collate
+    from spatialactor_core.sim.demos import generate_demos
+
+    root = tmp_path / "demos"
+    s1 = generate_demos(TASK, 1, root, variations=[0], progress=False)
+    assert s1["new"] == 1 and s1["episodes"] == 1
+    (root / "episodes" / TASK / ".tmp-v01_i0000_s100000-1").mkdir()  # a killed run's leftover
+    s2 = generate_demos(TASK, 1, root, variations=[0, 1], progress=False)
+    assert s2["new"] == 1 and s2["episodes"] == 2
+    assert not list((root / "episodes" / TASK).glob(".tmp-*"))
+    index = json.loads((root / "index.json").read_text())
+    assert len(index["episodes"]) == 2
+
+    meta = index["episodes"][0]
+    kfs = meta["keyframes"]
+    assert len(kfs) >= 3
+    assert [k["gripper_open"] for k in kfs][:2] == [True, False]  # pre-grasp, then grasp (closes)
+    assert kfs[1]["ignore_collision"] and not kfs[0]["ignore_collision"]
+
+    ds = KeyframeDataset(root)
+    assert len(ds) == sum(m["num_keyframes"] for m in index["episodes"])
+    item = ds[0]
+    assert item["rgb"].shape == (4, 3, 128, 128) and item["depth"].shape == (4, 1, 128, 128)
+    assert item["instruction"] == "pick up the red cube"
+    obs, targets = collate([ds[0], ds[1]])
+    assert obs.rgb.shape[0] == 2 and targets["xyz"].shape == (2, 3)
+    # the second keyframe's observation is rendered at the first keyframe's state: the TCP in
+    # proprio is at the first keyframe's target
+    np.testing.assert_allclose(ds[1]["proprio"][9:12].numpy(), ds[0]["target_xyz"].numpy(), atol=1e-4)
+
+    # the ManiSkill trajectory replays with ManiSkill's own tool
+    code = (
+        "import spatialactor_core.sim.tasks, sys\n"
+        "from mani_skill.trajectory.replay_trajectory import main, parse_args\n"
+        f"main(parse_args(['--traj-path', '{root / meta['path'] / 'trajectory.h5'}', '-b', 'physx_cpu']))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "1/1=100.00%" in out.stdout + out.stderr
