@@ -20,6 +20,67 @@ presets:
       heatmap_se3: {grid_size: 24, mlp_hidden: 64}
     train: {batch_size: 8, lr_reference_batch: 8, lr: 1.0e-3, warmup_steps: 50}
 
+# Paper tables that `spatialactor reproduce TABLE --scale S` runs: every row is an entry above or
+# below, trained with the same data, steps and seeds (the scale's settings apply to every row).
+tables:
+  ablation:
+    paper: tab:ablation
+    rows: [rvt2-baseline, spatialactor-decouple-only, spatialactor-no-spt, spatialactor]
+    eval_noise: [none, heavy]
+    paper_numbers:
+      rvt2-baseline: [81.4, 57.0]
+      spatialactor-decouple-only: [85.1, 68.7]
+      spatialactor-no-spt: [86.4, 73.9]
+      spatialactor: [87.4, 76.4]
+  noise:
+    paper: tab:noise_results
+    rows: [rvt2-baseline-light, spatialactor-light, rvt2-baseline-middle, spatialactor-middle,
+           rvt2-baseline-heavy, spatialactor-heavy]
+    paper_numbers:
+      rvt2-baseline-light: [72.5]
+      spatialactor-light: [86.4]
+      rvt2-baseline-middle: [68.4]
+      spatialactor-middle: [85.3]
+      rvt2-baseline-heavy: [57.0]
+      spatialactor-heavy: [76.4]
+  backbone:
+    paper: tab:backbone
+    rows: [spatialactor-dino, spatialactor]
+    paper_numbers: {spatialactor-dino: [86.5], spatialactor: [87.4]}
+  view:
+    paper: tab:view
+    rows: [spatialactor-single-view, spatialactor]
+    paper_numbers: {spatialactor-single-view: [80.0], spatialactor: [87.4]}
+  data_scaling:
+    paper: tab:data_scaling
+    rows: [spatialactor-demos-25, spatialactor-demos-50, spatialactor, spatialactor-demos-200, spatialactor-demos-500]
+    paper_numbers:
+      spatialactor-demos-25: [69.3]
+      spatialactor-demos-50: [73.0]
+      spatialactor: [75.4]
+      spatialactor-demos-200: [80.0]
+      spatialactor-demos-500: [81.3]
+  depth_expert:
+    paper: "none (project ablation: Depth-Anything-V2 vs ZoeDepth)"
+    rows: [spatialactor, spatialactor-zoedepth]
+
+# Budgets: `set` is applied to every row after the preset (same data, steps and seeds for all).
+scales:
+  smoke:
+    preset: tiny
+    demos_per_variation: 1
+    set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.checkpoint_every=5,
+          eval.suite=smoke, eval.episodes=2, "eval.seeds=[0]"]
+  cpu:
+    preset: tiny
+    demos_per_variation: 4
+    set: [data.suite=core, data.demos_per_task=16, train.steps=1500, train.checkpoint_every=250,
+          eval.suite=core, eval.episodes=10, "eval.seeds=[0, 1, 2]"]
+  paper:
+    preset: paper
+    demos_per_variation: 25
+    set: [data.suite=core]
+
 configs:
   spatialactor:
     description: SpatialActor with every contribution (decoupled encoders, SGM, SPT).

@@ -133,7 +133,8 @@ def machine(device: torch.device) -> str:
         model = next(line.split(":", 1)[1].strip() for line in out.splitlines() if line.startswith("Model name"))
     except (OSError, subprocess.CalledProcessError, StopIteration):
         model = platform.processor() or "unknown CPU"
-    return f"{model}, {torch.get_num_threads()} torch threads ({os.cpu_count()} cores visible)"
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return f"{model}, {torch.get_num_threads()} torch threads ({os.cpu_count()} cores visible; load average {load})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         lines.append(
             f"| {r['preset']} | {r['total'] / 1e6:.2f} M | {r['trainable'] / 1e6:.2f} M "
-            f"| {r['views']} x {r['image']}^2 | {r['tokens']} | {r['forward_ms']:.0f} | {r['step_s']:.2f} | {r['source']} |"
+            f"| {r['views']} x {r['image']}^2 | {r['tokens']} | {r['forward_ms']:.0f} | {r['step_s']:.2f} "
+            f"| {r['source']} |"
         )
     table = "\n".join(lines)
     print(table)

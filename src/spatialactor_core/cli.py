@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 
 from .errors import SpatialActorError
-from .training.cli import add_resolution_args
+from .training.cli import add_resolution_args, add_run_args
 
 __all__ = ["main"]
 
@@ -123,7 +123,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
         if same:
             print(f"# identical to registry entr{'y' if len(same) == 1 else 'ies'}: {', '.join(same)}")
         return 0
-    from .experiments import run_ablation  # training and evaluation
+    from .experiments import run_ablation
 
     return run_ablation(cat, base, ablated, args)
 
@@ -194,7 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="Registry entry to ablate.")
     p.add_argument("--disable", action="append", default=[], metavar="TOGGLE", help="Ablation toggle (repeatable).")
     p.add_argument("--dry-run", action="store_true", help="Print the resolved ablated config and the diff; run nothing.")
+    p.add_argument("--noise", action="append", default=[], choices=["none", "light", "middle", "heavy"],
+                   help="Evaluation noise level (repeatable; default: the config's eval.noise).")
     add_resolution_args(p)
+    add_run_args(p, data_required=False)
     p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("fields", help="Describe the fields of model/data/train/eval or of a kind (SLOT.KIND).")
@@ -209,10 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
 def _extra_subcommands() -> list[Callable[[Any], None]]:
     """Subcommands that live beside their subsystem (simulation, training)."""
     from .sim.cli import add_subcommands as sim_commands
+    from .experiments import add_subcommands as experiment_commands
     from .quickstart import add_subcommands as quickstart_commands
     from .training.cli import add_subcommands as train_commands
 
-    return [sim_commands, train_commands, quickstart_commands]
+    return [sim_commands, train_commands, experiment_commands, quickstart_commands]
 
 
 def _path(text: str) -> Any:

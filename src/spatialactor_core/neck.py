@@ -1,13 +1,16 @@
 """The neck: merges the semantic pyramid with the fused geometry pyramid into one token map.
 
-Per geometry scale, the semantic map of the nearest stride is resized (bilinear) to that scale and
-concatenated; a :class:`torchvision.ops.FeaturePyramidNetwork` maps the scales to ``neck_width``;
-only the level at ``token_stride`` is kept (the reference keeps the stride-8 output), resized to the
-token grid when no level has that stride, and a 1x1 conv maps it to the transformer width.
+Per geometry scale, the semantic map of the nearest stride (the deepest among equal strides) is
+resized (bilinear) to that scale and concatenated; a :class:`torchvision.ops.FeaturePyramidNetwork`
+maps the scales to ``neck_width``; only the level at ``token_stride`` is kept (the reference keeps
+the stride-8 output), resized to the token grid when no level has that stride, and a 1x1 conv maps
+it to the transformer width.
 
 A top-down FPN's output at one level depends only on that level and the coarser ones, so finer
 levels are not fed to the FPN, and the 3x3 output convs of the discarded levels are replaced by
-identities: the kept output is exactly that of the full FPN, and every parameter gets a gradient.
+identities: the kept output is exactly that of the full FPN, and every neck parameter gets a
+gradient. Upstream, the fusion and geometry features of those finer scales are then unused
+(``FeatureNeck.unused`` names them), as they are in the reference.
 """
 
 from __future__ import annotations
@@ -99,7 +102,13 @@ class FeatureNeck(nn.Module):
 
 
 def _nearest(specs: Mapping[str, FeatureSpec], stride: int) -> str | None:
-    """Name of the spec whose stride is nearest to ``stride`` (log scale; ties to the finer one)."""
+    """Name of the spec whose stride is nearest to ``stride`` (log scale; ties to the finer stride,
+    then to the last declared, i.e. the deepest of several same-stride ViT taps)."""
     if not specs:
         return None
-    return min(specs, key=lambda n: (abs(math.log(specs[n].stride / stride)), specs[n].stride))
+    names = list(specs)
+    best = min(
+        range(len(names)),
+        key=lambda i: (abs(math.log(specs[names[i]].stride / stride)), specs[names[i]].stride, -i),
+    )
+    return names[best]

@@ -56,16 +56,17 @@ def look_at(eye: Float[Tensor, "*B 3"], target: Float[Tensor, "*B 3"]) -> Float[
 
 
 def tiny_batch(
-    B: int = 2, V: int = 3, H: int = 32, W: int | None = None, seed: int = 0, proprio_dim: int = 18
+    B: int = 2, V: int = 3, H: int = 32, W: int | None = None, seed: int = 0, proprio_dim: int | None = None
 ) -> tuple[Observation, ActionTarget]:
     """A geometrically consistent toy batch and its target.
 
     Each scene is a checkered table (``|x| < 0.4``, ``|y| < 0.5``, ``z = 0``) with a red ball on it,
     ray-cast exactly from ``V`` cameras on a circle around the workspace that look at its centre.
     Pixels that hit nothing, and 3 % dropped at random, have depth 0. The target is the top of the
-    ball, with random rotation bins and flags.
+    ball, with random rotation bins and flags. ``proprio_dim`` defaults to ``ModelConfig``'s.
     """
     W = H if W is None else W
+    proprio_dim = ModelConfig.model_fields["proprio_dim"].default if proprio_dim is None else proprio_dim
     g = torch.Generator().manual_seed(seed)
     radius = 0.06 + 0.04 * torch.rand(B, generator=g)  # (B,)
     centre = torch.stack(

@@ -59,3 +59,7 @@ def test_neck_resizes_when_no_level_has_the_token_stride_and_works_without_seman
     assert neck.kept == "s4"  # |log(4/8)| == |log(16/8)|: ties go to the finer level
     out = neck({}, {"s4": torch.randn(1, 6, 8, 8), "s16": torch.randn(1, 8, 2, 2)})
     assert out.shape == (1, 12, 4, 4)
+    vit = {"layer3": FeatureSpec(5, 16), "layer7": FeatureSpec(5, 16), "layer11": FeatureSpec(5, 16)}
+    assert FeatureNeck(vit, geo, neck_width=8, width=12, token_stride=8, image_size=32).semantic_of == {
+        "s4": "layer11", "s16": "layer11"
+    }  # several ViT taps at one stride: the deepest

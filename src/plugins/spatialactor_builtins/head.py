@@ -99,6 +99,10 @@ class HeatmapSE3Head(ActionHead):
         offsets = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), dim=-1).reshape(-1, 3)  # (G^3, 3)
         self.register_buffer("offsets", offsets, persistent=False)
 
+    @property
+    def rot_bins(self) -> int:
+        return self.cfg.rot_bins
+
     def forward(
         self,
         tokens: Float[Tensor, "B V D h w"],

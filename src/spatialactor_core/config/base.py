@@ -137,7 +137,7 @@ class ModelConfig(FrozenModel):
     dropout: NonNegativeFloat = Field(0.1, le=1.0, description="Dropout in attention and FFN blocks.")
     token_stride: PositiveInt = Field(8, description="Stride (w.r.t. the image) of the token grid.")
     neck_width: PositiveInt = Field(256, description="Channels of the FPN that merges the pyramids.")
-    proprio_dim: PositiveInt = Field(18, description="Size P of the proprioceptive vector.")
+    proprio_dim: PositiveInt = Field(17, description="Size P of the proprioceptive vector.")
     text_max_length: PositiveInt = Field(77, description="Instruction tokens kept.")
     workspace_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = Field(
         ((-0.4, -0.5, -0.05), (0.4, 0.5, 0.6)),

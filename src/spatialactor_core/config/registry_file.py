@@ -53,8 +53,9 @@ class RegistryFile:
 
     path: Path
     entries: dict[str, RegistryEntry]
-    suites: dict[str, list[str]] = field(default_factory=dict)
     presets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    tables: dict[str, dict[str, Any]] = field(default_factory=dict)
+    scales: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
     def load(cls, path: Path) -> RegistryFile:
@@ -94,7 +95,15 @@ class RegistryFile:
             if ("base" in raw) == ("pipeline" in raw):
                 raise ConfigError(f"{path}:{line}: entry {name!r} needs exactly one of 'base' or 'pipeline'")
             entries[str(name)] = RegistryEntry(str(name), raw, line)
-        return cls(path, entries, dict(data.get("suites") or {}), dict(data.get("presets") or {}))
+        unknown_top = sorted(set(data) - {"schema", "configs", "presets", "tables", "scales"})
+        if unknown_top:
+            raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown_top)}")
+        tables = dict(data.get("tables") or {})
+        for table, spec in tables.items():
+            for row in (spec or {}).get("rows", []):
+                if row not in entries:
+                    raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
+        return cls(path, entries, dict(data.get("presets") or {}), tables, dict(data.get("scales") or {}))
 
     def entry(self, name: str) -> RegistryEntry:
         """Entry ``name``; an unknown name lists the valid ones."""

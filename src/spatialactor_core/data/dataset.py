@@ -17,13 +17,14 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from ..errors import SpatialActorError
 from ..interfaces.types import Observation
 from ..sim.observation import raw_to_observation
 
 __all__ = ["DatasetError", "KeyframeDataset", "collate"]
 
 
-class DatasetError(FileNotFoundError):
+class DatasetError(SpatialActorError, FileNotFoundError):
     """The dataset directory is missing, empty or malformed."""
 
 
@@ -39,21 +40,31 @@ class KeyframeDataset(Dataset):
     Args:
         root: dataset directory written by ``generate_demos``.
         tasks: keep only these task ids (default: all).
+        demos_per_task: keep only the first this many episodes of each task, taken round-robin
+            over variations (slot 0 of every variation, then slot 1, ...), so a smaller set is a
+            prefix of a larger one and covers the variations evenly.
 
     Raises:
         DatasetError: naming the path, when it does not exist or holds no keyframes.
     """
 
-    def __init__(self, root: str | Path, tasks: list[str] | None = None) -> None:
+    def __init__(self, root: str | Path, tasks: list[str] | None = None, demos_per_task: int | None = None) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
             raise DatasetError(f"dataset directory {self.root} does not exist")
-        episodes = sorted(p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-"))
+        episodes = sorted(
+            (p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-")),
+            key=_episode_order,
+        )
         self._items: list[tuple[Path, int, dict[str, Any]]] = []
+        taken: dict[str, int] = {}
         for ep in episodes:
             meta = json.loads((ep / "meta.json").read_text())
             if tasks is not None and meta["task"] not in tasks:
                 continue
+            if demos_per_task is not None and taken.get(meta["task"], 0) >= demos_per_task:
+                continue
+            taken[meta["task"]] = taken.get(meta["task"], 0) + 1
             if not (ep / "keyframes.h5").is_file():
                 raise DatasetError(f"episode {ep} has meta.json but no keyframes.h5")
             for k in range(int(meta["num_keyframes"])):
@@ -90,6 +101,12 @@ class KeyframeDataset(Dataset):
                 episode_id=str(meta["episode_id"]),
             )
         return item
+
+
+def _episode_order(ep: Path) -> tuple[str, int, int, str]:
+    """Task, then slot, then variation of an episode directory named ``v03_i0001_s300017``."""
+    parts = dict((p[0], p[1:]) for p in ep.name.split("_") if p[:1] in ("v", "i") and p[1:].isdigit())
+    return ep.parent.name, int(parts.get("i", 0)), int(parts.get("v", 0)), ep.name
 
 
 def collate(items: list[dict[str, Any]]) -> tuple[Observation, dict[str, Tensor | list]]:

@@ -27,6 +27,11 @@ class HeadOutput:
 class ActionHead(nn.Module, abc.ABC):
     """Decodes the Spatial Transformer's tokens into a keyframe action."""
 
+    @property
+    @abc.abstractmethod
+    def rot_bins(self) -> int:
+        """Bins ``K`` per Euler axis of ``HeadOutput.rot_logits`` (and of ``ActionTarget.rot_bins``)."""
+
     @abc.abstractmethod
     def forward(
         self,

@@ -40,15 +40,28 @@ def _flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], 
                 tensors[key] = value.detach().cpu().contiguous()
             else:
                 scalars[key] = value
-    return tensors, {"scalars": scalars, "param_groups": state["param_groups"]}
+    groups = []
+    for i, group in enumerate(state["param_groups"]):
+        plain = {}
+        for name, value in group.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"group{i}.{name}"] = value.detach().cpu().contiguous()
+            else:
+                plain[name] = value
+        groups.append(plain)
+    return tensors, {"scalars": scalars, "param_groups": groups}
 
 
 def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
     state: dict[int, dict[str, Any]] = {}
+    groups = [dict(g) for g in meta["param_groups"]]
     for key, value in [*tensors.items(), *meta["scalars"].items()]:
         pid, name = key.split(".", 1)
-        state.setdefault(int(pid), {})[name] = value
-    return {"state": state, "param_groups": meta["param_groups"]}
+        if pid.startswith("group"):
+            groups[int(pid[5:])][name] = value
+        else:
+            state.setdefault(int(pid), {})[name] = value
+    return {"state": state, "param_groups": groups}
 
 
 def save_training_state(

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_subcommands", "add_resolution_args"]
+__all__ = ["add_resolution_args", "add_run_args", "add_subcommands"]
 
 SET_HELP = (
     "Override one field after resolution: PATH=VALUE (YAML value). A path starting with a slot or "
@@ -23,9 +23,12 @@ def add_resolution_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
 
 
-def add_run_args(p: argparse.ArgumentParser) -> None:
+def add_run_args(p: argparse.ArgumentParser, *, data_required: bool = True) -> None:
     """Where data and runs live, and how to track them."""
-    p.add_argument("--data", type=Path, required=True, help="Demonstration directory written by `spatialactor demos`.")
+    p.add_argument(
+        "--data", type=Path, required=data_required, default=None,
+        help="Demonstration directory written by `spatialactor demos`.",
+    )  # fmt: skip
     p.add_argument("--runs", type=Path, default=Path("runs"), help="Runs directory (checkpoints, mlflow.db).")
     p.add_argument("--resume", action="store_true", help="Continue an interrupted run from its last checkpoint.")
     p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")

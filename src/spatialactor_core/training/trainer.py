@@ -99,7 +99,7 @@ def train(
         DatasetError: a missing or empty dataset.
     """
     from ..data.dataset import KeyframeDataset, collate
-    from ..data.noise import apply_noise, noise_spec
+    from ..data.noise import apply_depth_noise
 
     cfg = resolved.config
     tcfg = cfg.train
@@ -165,8 +165,8 @@ def train(
             tracker.log_dict(_plugin_versions(catalog), "plugins.json")
 
     augment = SE3Augmentation(tcfg.aug_translation, tcfg.aug_yaw_deg, cfg.pipeline.model.workspace_bounds)
-    noise = noise_spec(tcfg.noise)
-    rot_bins = policy.rot_bins
+    noise = None if tcfg.noise == "none" else tcfg.noise
+    rot_bins = policy.head.rot_bins
     use_amp = tcfg.amp and dev.type == "cuda"
     losses: list[dict[str, float]] = list(state.get("losses", []))
     local_batch = tcfg.batch_size // world
@@ -178,7 +178,7 @@ def train(
         index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
         obs, tgt = collate([dataset[int(i)] for i in index])
         if noise is not None:
-            obs = apply_noise(obs, noise, gen)
+            obs = apply_depth_noise(obs, noise, gen)
         obs, xyz, quat = augment(obs, tgt["xyz"], tgt["quat"], gen)
         target = make_target(xyz, quat, tgt, rot_bins)
         obs, target = obs.to(dev), _target_to(target, dev)

@@ -104,7 +104,8 @@ def load_hf_checkpoint(cls: type, path: Path, *, owner: str, expected: str) -> A
     try:
         model, info = cls.from_pretrained(path, local_files_only=True, output_loading_info=True)
     except Exception as exc:  # noqa: BLE001 - transformers raises OSError, ValueError, RuntimeError, ...
-        raise WeightsError(f"{owner}: cannot load {path} as {expected}: {type(exc).__name__}: {exc}") from None
+        detail = f"{type(exc).__name__}: {str(exc)[:300]}"
+        raise WeightsError(f"{owner}: cannot load {path} as {expected}: {detail}") from None
     bad = {k: sorted(map(str, info.get(k) or ()))[:5] for k in ("missing_keys", "mismatched_keys")}
     if any(bad.values()):
         raise WeightsError(f"{owner}: {path} does not match {expected}: {bad}")

@@ -1,0 +1,88 @@
+"""Training: it learns, checkpoints atomically, resumes to the same result, and refuses bad input."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from spatialactor_core import ConfigError, WeightsError
+from spatialactor_core.data.dataset import DatasetError
+from spatialactor_core.training.checkpoints import latest_checkpoint
+from spatialactor_core.training.trainer import TrainingError, train
+
+from .synthetic import toy_catalog, write_dataset
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("demos"))
+
+
+def test_train_writes_checkpoints_and_tracks_to_sqlite(tmp_path, data):
+    cat = toy_catalog(tmp_path)
+    res = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "runs", progress=False)
+    assert res.steps == 6 and len(res.losses) == 6
+    assert all(torch.isfinite(torch.tensor(r["total"])) for r in res.losses)
+    assert res.checkpoint.name == "step-0000006" and (res.checkpoint / "model.safetensors").is_file()
+    state = json.loads((res.checkpoint / "state.json").read_text())
+    assert state["config_hash"] == cat.resolve("toy").hash
+    db = sqlite3.connect(tmp_path / "runs" / "mlflow.db")
+    (n,) = db.execute("select count(*) from metrics where key = 'train/total'").fetchone()
+    assert n == 6
+    again = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "runs", progress=False)
+    assert again.reused and again.checkpoint == res.checkpoint
+
+
+def test_resume_continues_to_the_same_result(tmp_path, data):
+    cat = toy_catalog(tmp_path)
+    straight = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "a", progress=False)
+
+    def kill_at_4(step, record):
+        if step == 4:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, on_step=kill_at_4)
+    run_dir = next((tmp_path / "b").glob("toy-*"))
+    assert latest_checkpoint(run_dir).name == "step-0000003"
+    with pytest.raises(ConfigError, match="unfinished run exists at step 3; pass --resume"):
+        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False)
+    resumed = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, resume=True)
+    a = load_file(str(straight.checkpoint / "model.safetensors"))
+    b = load_file(str(resumed.checkpoint / "model.safetensors"))
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=key)
+    assert [r["total"] for r in resumed.losses] == pytest.approx([r["total"] for r in straight.losses], rel=1e-4)
+
+
+def test_config_hash_mismatch_and_corrupt_checkpoint(tmp_path, data):
+    cat = toy_catalog(tmp_path)
+    res = train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", progress=False)
+    state_file = res.checkpoint / "state.json"
+    state = json.loads(state_file.read_text())
+    state_file.write_text(json.dumps({**state, "config_hash": "0123456789ab"}))
+    with pytest.raises(ConfigError, match="checkpoint has config hash 0123456789ab"):
+        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True)
+    (res.checkpoint / "optimizer.safetensors").write_bytes(b"garbage")
+    with pytest.raises(WeightsError, match="corrupt or incomplete checkpoint"):
+        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True)
+
+
+def test_nan_loss_stops_with_a_clear_error(tmp_path):
+    bad = write_dataset(tmp_path / "bad", episodes=1, nan_target=True)
+    cat = toy_catalog(tmp_path)
+    with pytest.raises(TrainingError, match="non-finite loss at step 0"):
+        train(cat, cat.resolve("toy"), data_dir=bad, runs_dir=tmp_path / "runs", progress=False)
+
+
+def test_missing_and_empty_dataset(tmp_path):
+    cat = toy_catalog(tmp_path)
+    with pytest.raises(DatasetError, match="does not exist"):
+        train(cat, cat.resolve("toy"), data_dir=tmp_path / "nowhere", runs_dir=tmp_path / "runs")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DatasetError, match="has no keyframes"):
+        train(cat, cat.resolve("toy"), data_dir=tmp_path / "empty", runs_dir=tmp_path / "runs")
