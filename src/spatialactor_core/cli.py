@@ -10,7 +10,7 @@ from typing import Any
 
 import yaml
 
-from .errors import SpatialActorError
+from .errors import PluginError, SpatialActorError
 from .training.cli import add_resolution_args, add_run_args
 
 __all__ = ["main"]
@@ -161,7 +161,21 @@ def cmd_fields(args: argparse.Namespace) -> int:
 
 # -- parser ------------------------------------------------------------------------------------
 
-def build_parser() -> argparse.ArgumentParser:
+def _plugin_commands(sub: Any, argv: Sequence[str] | None) -> None:
+    """Subcommands contributed by plugins through ``spatialactor_add_commands``."""
+    from .plugins import make_plugin_manager
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    blocked = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--no-plugin"]
+    pm, _ = make_plugin_manager(blocked=blocked)
+    for impl in pm.hook.spatialactor_add_commands.get_hookimpls():
+        try:
+            impl.function(subparsers=sub)
+        except argparse.ArgumentError as exc:
+            raise PluginError(f"plugin {impl.plugin_name!r} adds a command that clashes: {exc}") from None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="spatialactor",
         description="SpatialActor: robust 3D-aware manipulation policies as a plugin framework.",
@@ -206,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for add in _extra_subcommands():
         add(sub)
+    _plugin_commands(sub, argv)
     return parser
 
 
@@ -227,7 +242,11 @@ def _path(text: str) -> Any:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``spatialactor`` command; returns the exit status."""
-    parser = build_parser()
+    try:
+        parser = build_parser(argv)
+    except SpatialActorError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import argparse
+
 import pluggy
 
 from .config.base import WeightsRef
@@ -18,6 +20,7 @@ __all__ = [
     "PROJECT",
     "hookimpl",
     "hookspec",
+    "spatialactor_add_commands",
     "spatialactor_register_ablations",
     "spatialactor_register_components",
     "spatialactor_resolve_weights",
@@ -62,4 +65,17 @@ def spatialactor_resolve_weights(ref: WeightsRef) -> Path | None:
     downloaded: a resolver only looks on local disks.
 
     :param ref: the weights reference of a slot config.
+    """
+
+
+@hookspec
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add subcommands to the ``spatialactor`` command line.
+
+    Call ``subparsers.add_parser(name, help=...)`` and set ``func`` with ``set_defaults``: the
+    handler gets the parsed arguments and returns an exit status. It may raise
+    ``SpatialActorError`` for bad input (printed as one line, exit status 2). Keep imports inside
+    the handler. A command name that is already taken fails with an error naming the plugin.
+
+    :param subparsers: the ``spatialactor`` parser's subcommand group.
     """

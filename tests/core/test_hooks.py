@@ -76,3 +76,37 @@ def test_hook_spatialactor_resolve_weights(tmp_path, monkeypatch):
     cat = Catalog.discover(autoload=False, plugins=[("mirror", Mirror())])
     assert cat.resolve_weights(WeightsRef(name="org/other")) == Path(tmp_path)
     assert cat.resolve_weights(WeightsRef(name="org/model")) == store / "org--model"
+
+
+COMMAND_PLUGIN = '''
+from spatialactor_core.hookspecs import hookimpl
+
+
+def _hello(args):
+    print(f"hello {args.who}")
+    return 0
+
+
+@hookimpl
+def spatialactor_add_commands(subparsers):
+    p = subparsers.add_parser("hello", help="Say hello.")
+    p.add_argument("who")
+    p.set_defaults(func=_hello)
+'''
+
+
+def test_hook_spatialactor_add_commands(tmp_path, monkeypatch, capsys):
+    from spatialactor_core.cli import main
+
+    from .fakeplugin import make_distribution
+
+    monkeypatch.syspath_prepend(str(make_distribution(tmp_path / "a", "sa-hello", "sa_hello", COMMAND_PLUGIN)))
+    assert main(["hello", "world"]) == 0
+    assert capsys.readouterr().out == "hello world\n"
+    assert main(["--no-plugin", "sa_hello", "plugins"]) == 0
+    capsys.readouterr()
+    clash = COMMAND_PLUGIN.replace('"hello"', '"train"')
+    monkeypatch.syspath_prepend(str(make_distribution(tmp_path / "b", "sa-clash", "sa_clash", clash)))
+    assert main(["plugins"]) == 2
+    err = capsys.readouterr().err
+    assert "plugin 'sa_clash' adds a command that clashes" in err and "train" in err

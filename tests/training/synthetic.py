@@ -65,7 +65,7 @@ configs:
       depth_expert: {kind: frozen_conv_expert}
       fusion: {kind: sgm_gate, mid_channels: 8}
       posenc: {kind: rotary3d}
-      head: {kind: heatmap_se3}
+      head: {kind: heatmap_se3, grid_size: 12, up_hidden: 16, mlp_hidden: 32}
       model: {image_size: 32, views: [a, b, c], width: 48, heads: 2, view_layers: 1, scene_layers: 1,
               ffn_mult: 2, dropout: 0.1, token_stride: 4, neck_width: 32, text_max_length: 24}
     train: {steps: 6, batch_size: 4, lr_reference_batch: 4, lr: 1.0e-3, warmup_steps: 2, checkpoint_every: 3}

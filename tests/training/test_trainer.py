@@ -22,6 +22,12 @@ def data(tmp_path_factory):
     return write_dataset(tmp_path_factory.mktemp("demos"))
 
 
+@pytest.fixture(scope="module")
+def uri(tmp_path_factory):
+    """One mlflow store for the module's runs (creating a store's tables takes seconds)."""
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+
+
 def test_train_writes_checkpoints_and_tracks_to_sqlite(tmp_path, data):
     cat = toy_catalog(tmp_path)
     res = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "runs", progress=False)
@@ -37,21 +43,21 @@ def test_train_writes_checkpoints_and_tracks_to_sqlite(tmp_path, data):
     assert again.reused and again.checkpoint == res.checkpoint
 
 
-def test_resume_continues_to_the_same_result(tmp_path, data):
+def test_resume_continues_to_the_same_result(tmp_path, data, uri):
     cat = toy_catalog(tmp_path)
-    straight = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "a", progress=False)
+    straight = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "a", progress=False, tracking_uri=uri)
 
     def kill_at_4(step, record):
         if step == 4:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, on_step=kill_at_4)
+        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, tracking_uri=uri, on_step=kill_at_4)
     run_dir = next((tmp_path / "b").glob("toy-*"))
     assert latest_checkpoint(run_dir).name == "step-0000003"
     with pytest.raises(ConfigError, match="unfinished run exists at step 3; pass --resume"):
-        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False)
-    resumed = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, resume=True)
+        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, tracking_uri=uri)
+    resumed = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "b", progress=False, resume=True, tracking_uri=uri)
     a = load_file(str(straight.checkpoint / "model.safetensors"))
     b = load_file(str(resumed.checkpoint / "model.safetensors"))
     for key in a:
@@ -59,30 +65,30 @@ def test_resume_continues_to_the_same_result(tmp_path, data):
     assert [r["total"] for r in resumed.losses] == pytest.approx([r["total"] for r in straight.losses], rel=1e-4)
 
 
-def test_config_hash_mismatch_and_corrupt_checkpoint(tmp_path, data):
+def test_config_hash_mismatch_and_corrupt_checkpoint(tmp_path, data, uri):
     cat = toy_catalog(tmp_path)
-    res = train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", progress=False)
+    res = train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", progress=False, tracking_uri=uri)
     state_file = res.checkpoint / "state.json"
     state = json.loads(state_file.read_text())
     state_file.write_text(json.dumps({**state, "config_hash": "0123456789ab"}))
     with pytest.raises(ConfigError, match="checkpoint has config hash 0123456789ab"):
-        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True)
+        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True, tracking_uri=uri)
     (res.checkpoint / "optimizer.safetensors").write_bytes(b"garbage")
     with pytest.raises(WeightsError, match="corrupt or incomplete checkpoint"):
-        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True)
+        train(cat, cat.resolve("toy", sets=["train.steps=3"]), data_dir=data, runs_dir=tmp_path / "r", resume=True, tracking_uri=uri)
 
 
-def test_nan_loss_stops_with_a_clear_error(tmp_path):
+def test_nan_loss_stops_with_a_clear_error(tmp_path, uri):
     bad = write_dataset(tmp_path / "bad", episodes=1, nan_target=True)
     cat = toy_catalog(tmp_path)
     with pytest.raises(TrainingError, match="non-finite loss at step 0"):
-        train(cat, cat.resolve("toy"), data_dir=bad, runs_dir=tmp_path / "runs", progress=False)
+        train(cat, cat.resolve("toy"), data_dir=bad, runs_dir=tmp_path / "runs", progress=False, tracking_uri=uri)
 
 
-def test_missing_and_empty_dataset(tmp_path):
+def test_missing_and_empty_dataset(tmp_path, uri):
     cat = toy_catalog(tmp_path)
     with pytest.raises(DatasetError, match="does not exist"):
-        train(cat, cat.resolve("toy"), data_dir=tmp_path / "nowhere", runs_dir=tmp_path / "runs")
+        train(cat, cat.resolve("toy"), data_dir=tmp_path / "nowhere", runs_dir=tmp_path / "runs", tracking_uri=uri)
     (tmp_path / "empty").mkdir()
     with pytest.raises(DatasetError, match="has no keyframes"):
-        train(cat, cat.resolve("toy"), data_dir=tmp_path / "empty", runs_dir=tmp_path / "runs")
+        train(cat, cat.resolve("toy"), data_dir=tmp_path / "empty", runs_dir=tmp_path / "runs", tracking_uri=uri)

@@ -13,6 +13,18 @@ import time
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
+def timed(fn, repeats: int) -> tuple[float, float]:
+    """Median wall seconds and median process CPU seconds of ``fn()`` (after one warm-up call)."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--threads", type=int, default=2)
@@ -36,19 +48,10 @@ def main() -> None:
         enc = build(ClipConfig(arch=arch), ctx).eval()
         build_s = time.perf_counter() - start
         with torch.no_grad():
-            enc(rgb)
-            image = []
-            for _ in range(args.repeats):
-                start = time.perf_counter()
-                enc(rgb)
-                image.append(time.perf_counter() - start)
-            enc.encode_text(instructions, rgb.device)
-            start = time.perf_counter()
-            enc.encode_text(instructions, rgb.device)
-            text_s = time.perf_counter() - start
-        print(f"clip {arch:8s} build {build_s:5.2f} s  image 4x128^2 {statistics.median(image):6.3f} s  "
-              f"text (2 x 77) {text_s:6.3f} s")
-
+            wall, cpu = timed(lambda: enc(rgb), args.repeats)
+            text_wall, _ = timed(lambda: enc.encode_text(instructions, rgb.device), args.repeats)
+        print(f"clip {arch:8s} build {build_s:5.2f} s  image 4x128^2 {wall:6.3f} s wall ({cpu:6.3f} s CPU)  "
+              f"text 2x77 {text_wall:6.3f} s")
 
 if __name__ == "__main__":
     main()

@@ -78,16 +78,6 @@ def test_text_only_encoder_has_no_image_tower() -> None:
     assert not any("image" in name for name, _ in enc.named_parameters())
 
 
-def test_resnet_arch_builds_with_strided_levels() -> None:
-    enc = plugin.build(ClipConfig(arch="RN50", layer_ids=(1, 2), image_features=True), make_ctx())
-    specs = enc.feature_specs
-    assert {k: (s.channels, s.stride) for k, s in specs.items()} == {"stride4": (256, 4), "stride8": (512, 8)}
-    feats = enc(torch.rand(2, 3, 64, 64))
-    check_pyramid(feats, specs, (64, 64), owner="clip RN50")
-    sum(f.mean() for f in feats.values()).backward()
-    assert all(p.grad is not None for p in enc.image.parameters())
-
-
 def test_weights_round_trip(tmp_path: Path) -> None:
     ref_model = tiny_clip_model()
     ref_model.save_pretrained(tmp_path)
@@ -156,20 +146,27 @@ def test_config_errors_echo_values() -> None:
         plugin.build(ClipConfig(arch="tiny"), make_ctx(text_max_length=100))
 
 
-def test_resnet_image_weights_load_from_file(tmp_path: Path) -> None:
+def test_resnet_tower_loads_weights_and_taps_strided_levels(tmp_path: Path) -> None:
     import timm
     from safetensors.torch import save_file
 
-    from spatialactor_clip.model import timm_image_model
+    from spatialactor_clip.model import ClipResNetTower, timm_image_model
 
     torch.manual_seed(0)
     full = timm.create_model("resnet50_clip", pretrained=False).eval()
     save_file({k: v.contiguous() for k, v in full.state_dict().items()}, tmp_path / "vision.safetensors")
     loaded = timm_image_model("RN50", tmp_path / "vision.safetensors")
-    rgb = torch.rand(1, 3, 64, 64)
+    rgb = torch.rand(2, 3, 64, 64)
     with torch.no_grad():
-        want = full(rgb)
-        torch.testing.assert_close(loaded(rgb), want, rtol=0, atol=0)
+        torch.testing.assert_close(loaded(rgb), full(rgb), rtol=0, atol=0)
+
+    tower = ClipResNetTower(loaded, (1, 2), freeze=False).train()
+    assert {k: (s.channels, s.stride) for k, s in tower.specs.items()} == {"stride4": (256, 4), "stride8": (512, 8)}
+    feats = tower(rgb)
+    check_pyramid(feats, tower.specs, (64, 64), owner="clip RN50")
+    sum(f.mean() for f in feats.values()).backward()
+    assert [n for n, p in tower.named_parameters() if p.grad is None] == []  # later stages and head pruned
+
     torch.save({"not": torch.zeros(1)}, tmp_path / "bad.pt")
     with pytest.raises(WeightsError, match=r"bad.pt as timm resnet50_clip"):
         timm_image_model("RN50", tmp_path / "bad.pt")

@@ -13,6 +13,18 @@ import time
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
+def timed(fn, repeats: int) -> tuple[float, float]:
+    """Median wall seconds and median process CPU seconds of ``fn()`` (after one warm-up call)."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--threads", type=int, default=2)
@@ -41,16 +53,10 @@ def main() -> None:
         start = time.perf_counter()
         expert = build(cfg, ctx)
         build_s = time.perf_counter() - start
-        expert(rgb)
-        times = []
-        for _ in range(args.repeats):
-            start = time.perf_counter()
-            expert(rgb)
-            times.append(time.perf_counter() - start)
+        wall, cpu = timed(lambda: expert(rgb), args.repeats)
         grid = next(iter(expert(rgb).values())).shape[-1]
-        print(f"{cfg.kind:17s} {cfg.variant:5s} build {build_s:5.2f} s  4x128^2 {statistics.median(times):6.3f} s  "
-              f"grid {grid}x{grid}")
-
+        print(f"{cfg.kind:17s} {cfg.variant:5s} build {build_s:5.2f} s  4x128^2 {wall:6.3f} s wall "
+              f"({cpu:6.3f} s CPU)  grid {grid}x{grid}")
 
 if __name__ == "__main__":
     main()

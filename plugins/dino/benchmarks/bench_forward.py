@@ -13,6 +13,18 @@ import time
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
+def timed(fn, repeats: int) -> tuple[float, float]:
+    """Median wall seconds and median process CPU seconds of ``fn()`` (after one warm-up call)."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--threads", type=int, default=2)
@@ -35,14 +47,8 @@ def main() -> None:
         enc = build(DinoConfig(variant=variant), ctx).eval()
         build_s = time.perf_counter() - start
         with torch.no_grad():
-            enc(rgb)
-            times = []
-            for _ in range(args.repeats):
-                start = time.perf_counter()
-                enc(rgb)
-                times.append(time.perf_counter() - start)
-        print(f"dino {variant:7s} build {build_s:5.2f} s  image 4x128^2 {statistics.median(times):6.3f} s")
-
+            wall, cpu = timed(lambda: enc(rgb), args.repeats)
+        print(f"dino {variant:7s} build {build_s:5.2f} s  image 4x128^2 {wall:6.3f} s wall ({cpu:6.3f} s CPU)")
 
 if __name__ == "__main__":
     main()

@@ -18,11 +18,17 @@ last state is a keyframe unless it repeats the previous one).
 
 Each keyframe's target is the TCP pose at ``t`` (xyz, quat wxyz, robot-base frame) and the
 gripper command at ``t``. ``ignore_collision`` is derived from what the motion into the keyframe
-does to the scene: it is True when the gripper closes during the segment (the approach to a
-grasp has to touch the object) or when some object that the gripper does not hold moves by more
-than ``contact_move`` metres during the segment (pushing, pulling, inserting: the robot makes
-contact on purpose); a held object (one that keeps its pose relative to the TCP) does not count.
-Otherwise it is False: the executor then plans around the scene objects.
+does to the scene: it is True when
+
+* the gripper closes during the segment (the approach to a grasp has to touch the object), or
+* some object that the gripper does not hold moves by more than ``contact_move`` metres during
+  the segment (pushing, pulling: the robot makes contact on purpose), or
+* at the keyframe the robot or a held object touches an object that is not held (inserting a
+  peg, plugging a charger, placing on a receiver), when the log has ``contacts``.
+
+A held object is one ManiSkill's ``agent.is_grasping`` reports at the keyframe (or, without that
+log entry, one that keeps its position relative to the TCP over the segment). Otherwise the flag
+is False, and the executor plans around the scene objects.
 """
 
 from __future__ import annotations
@@ -115,7 +121,13 @@ def extract_keyframes(
         rel_prev = np.stack([_world_to_tcp(tcp[prev], p) for p in actors[prev, :, :3]])
         rel_now = np.stack([_world_to_tcp(tcp[t], p) for p in actors[t, :, :3]])
         held = np.linalg.norm(rel_now - rel_prev, axis=1) < contact_move
+        if "grasped" in log and len(log["grasped"]):
+            held = log["grasped"][t] | (held & log["grasped"][prev])
         pushed = bool(np.any((disp > contact_move) & ~held))
+        if "contacts" in log and len(log["contacts"]):
+            c = log["contacts"][t]  # (N+1, N+1)
+            touching = c[-1, :-1] | (held[:, None] & c[:-1, :-1]).any(0)  # robot or held object touches j
+            pushed = pushed or bool(np.any(touching & ~held))
         keyframes.append(
             Keyframe(
                 index=int(t),

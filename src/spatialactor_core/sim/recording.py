@@ -30,6 +30,12 @@ class EpisodeLog:
         gripper: ``(T+1,)`` gripper command (1 open, -1 closed; row 0: open).
         actors: ``(T+1, N, 7)`` poses of the task objects (``scene_actors()``), base frame.
         success: ``(T+1,)`` task success at each state.
+        contacts: ``(T+1, N+1, N+1)`` bool, symmetric: which task objects (``0..N-1``) and the
+            robot (index ``N``) touch each other (PhysX contact impulse > 0) in that state.
+        grasped: ``(T+1, N)`` bool, ManiSkill's ``agent.is_grasping`` of each task object.
+
+    ``contacts`` and ``grasped`` are evaluated only in states where the arm is at rest or the
+    gripper command changed (the keyframe candidates, see :mod:`.keyframes`), False elsewhere.
     """
 
     tcp: list = field(default_factory=list)
@@ -39,6 +45,8 @@ class EpisodeLog:
     gripper: list = field(default_factory=list)
     actors: list = field(default_factory=list)
     success: list = field(default_factory=list)
+    contacts: list = field(default_factory=list)
+    grasped: list = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.__dict__.items()}
@@ -50,8 +58,9 @@ class EpisodeLog:
 class StepLog(gym.Wrapper):
     """Records an :class:`EpisodeLog` per episode; ``success_once`` is reset with the env."""
 
-    def __init__(self, env: gym.Env) -> None:
+    def __init__(self, env: gym.Env, rest_speed: float = 0.02) -> None:
         super().__init__(env)
+        self.rest_speed = rest_speed
         self.log = EpisodeLog()
         self.success_once = False
         self.frame_hook = None  # optional callable(StepLog) run after every step (video frames)
@@ -71,9 +80,34 @@ class StepLog(gym.Wrapper):
             self.log.target.append(a[:7])
             self.log.gripper.append(float(a[-1]))
         self.log.actors.append(np.stack([np.concatenate(pose_to_base(base, a.pose)) for a in base.scene_actors()]))
+        n = len(self.log.actors[-1])
+        qvel = self.log.qvel[-1]
+        changed = len(self.log.gripper) < 2 or self.log.gripper[-1] != self.log.gripper[-2]
+        if np.linalg.norm(qvel) < self.rest_speed or changed:
+            self.log.contacts.append(self._contacts(base))
+            self.log.grasped.append(np.array([bool(base.agent.is_grasping(a)[0]) for a in base.scene_actors()]))
+        else:  # contact queries cost ~10 ms; keyframes only read them at rest states
+            self.log.contacts.append(np.zeros((n + 1, n + 1), dtype=bool))
+            self.log.grasped.append(np.zeros(n, dtype=bool))
         success = bool(np.asarray(info.get("success", False)).reshape(-1)[0])
         self.log.success.append(success)
         self.success_once |= success
+
+    @staticmethod
+    def _contacts(base) -> np.ndarray:
+        actors = base.scene_actors()
+        n = len(actors)
+        index = {a._objs[0].name: i for i, a in enumerate(actors)}
+        robot = {link._objs[0].entity.name for link in base.agent.robot.links}
+        out = np.zeros((n + 1, n + 1), dtype=bool)
+        for c in base.scene.px.get_contacts():
+            names = [b.entity.name for b in c.bodies]
+            ids = [index.get(m, n if m in robot else -1) for m in names]
+            if -1 in ids or ids[0] == ids[1]:
+                continue
+            if any(np.abs(p.impulse).sum() > 1e-6 for p in c.points):
+                out[ids[0], ids[1]] = out[ids[1], ids[0]] = True
+        return out
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

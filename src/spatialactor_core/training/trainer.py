@@ -173,50 +173,56 @@ def train(
     bar = _progress(progress and rank == 0, start_step, tcfg.steps)
     last_ckpt_time = time.monotonic()
     module.train()
-    for step in range(start_step, tcfg.steps):
-        gen = _step_generator(tcfg.seed, step)
-        index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
-        obs, tgt = collate([dataset[int(i)] for i in index])
-        if noise is not None:
-            obs = apply_depth_noise(obs, noise, gen)
-        obs, xyz, quat = augment(obs, tgt["xyz"], tgt["quat"], gen)
-        target = make_target(xyz, quat, tgt, rot_bins)
-        obs, target = obs.to(dev), _target_to(target, dev)
-        torch.manual_seed(tcfg.seed * 1_000_003 + step)
-        schedule.step_update(step)
-        with torch.autocast(dev.type, enabled=use_amp, dtype=torch.bfloat16):
-            terms = module(obs, target)
-        total = terms["total"]
-        if not torch.isfinite(total):
-            raise TrainingError(
-                f"non-finite loss at step {step}: "
-                + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
-                + f"; last checkpoint: {latest_checkpoint(run_dir)}"
-            )
-        optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
-        optimizer.step()
-        record = {k: float(v.detach()) for k, v in terms.items()}
-        record["grad_norm"] = float(grad_norm)
-        record["lr"] = optimizer.param_groups[0]["lr"]
-        losses.append({"step": step + 1, **record})
+    try:
+        for step in range(start_step, tcfg.steps):
+            gen = _step_generator(tcfg.seed, step)
+            index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
+            obs, tgt = collate([dataset[int(i)] for i in index])
+            if noise is not None:
+                obs = apply_depth_noise(obs, noise, gen)
+            obs, xyz, quat = augment(obs, tgt["xyz"], tgt["quat"], gen)
+            target = make_target(xyz, quat, tgt, rot_bins)
+            obs, target = obs.to(dev), _target_to(target, dev)
+            torch.manual_seed(tcfg.seed * 1_000_003 + step)
+            schedule.step_update(step)
+            with torch.autocast(dev.type, enabled=use_amp, dtype=torch.bfloat16):
+                terms = module(obs, target)
+            total = terms["total"]
+            if not torch.isfinite(total):
+                raise TrainingError(
+                    f"non-finite loss at step {step}: "
+                    + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
+                    + f"; last checkpoint: {latest_checkpoint(run_dir)}"
+                )
+            optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+            optimizer.step()
+            record = {k: float(v.detach()) for k, v in terms.items()}
+            record["grad_norm"] = float(grad_norm)
+            record["lr"] = optimizer.param_groups[0]["lr"]
+            losses.append({"step": step + 1, **record})
+            if rank == 0:
+                tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
+                bar.set_postfix(loss=f"{record['total']:.3f}")
+                bar.update(1)
+            if on_step is not None:
+                on_step(step + 1, record)
+            done = step + 1 == tcfg.steps
+            if rank == 0 and (done or (step + 1) % tcfg.checkpoint_every == 0 or time.monotonic() - last_ckpt_time > 300):
+                ckpt = save_training_state(
+                    run_dir, step + 1, policy, optimizer,
+                    {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
+                     "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
+                     "pipeline_hash": config_hash(cfg.pipeline)},
+                )  # fmt: skip
+                last_ckpt_time = time.monotonic()
+    except BaseException as exc:
         if rank == 0:
-            tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
-            bar.set_postfix(loss=f"{record['total']:.3f}")
-            bar.update(1)
-        if on_step is not None:
-            on_step(step + 1, record)
-        done = step + 1 == tcfg.steps
-        if rank == 0 and (done or (step + 1) % tcfg.checkpoint_every == 0 or time.monotonic() - last_ckpt_time > 300):
-            ckpt = save_training_state(
-                run_dir, step + 1, policy, optimizer,
-                {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
-                 "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
-                 "pipeline_hash": config_hash(cfg.pipeline)},
-            )  # fmt: skip
-            last_ckpt_time = time.monotonic()
-    bar.close()
+            tracker.finish("KILLED" if isinstance(exc, KeyboardInterrupt) else "FAILED")
+        raise
+    finally:
+        bar.close()
     if world > 1:
         import torch.distributed as dist
 
