@@ -131,9 +131,13 @@ class RegistryFile:
                 raise RegistryError(f"{self.path}: inheritance cycle: {cycle}")
             seen.append(current)
             if current not in self.entries:
-                child = seen[-2] if len(seen) > 1 else None
-                where = f"{self.where(child)}: entry {child!r} has " if child else ""
-                raise RegistryError(f"{where}unknown base {current!r}; entries: {', '.join(sorted(self.entries))}")
+                if len(seen) == 1:
+                    self.entry(current)  # raises: unknown registry entry
+                child = seen[-2]
+                raise RegistryError(
+                    f"{self.where(child)}: entry {child!r} has unknown base {current!r}; "
+                    f"entries: {', '.join(sorted(self.entries))}"
+                )
             entry = self.entries[current]
             chain.append(entry)
             current = entry.base

@@ -5,7 +5,9 @@ A state ``t`` is a keyframe when (PerAct/RVT-style keypoint discovery, adapted t
 
 * the arm is **at rest**: the norm of the arm joint velocities is below ``rest_speed`` (rad/s),
   and ``t`` is the last state of such a run (screw motions end at rest, and the gripper phase
-  keeps the arm at rest until the gripper has finished);
+  keeps the arm at rest until the gripper has finished), or the speed has a local minimum
+  (over +-3 states) below ``dip_speed`` (a motion ending while the PD controller still lags,
+  typically when carrying a load, followed at once by the next motion);
 * the **gripper command changed** within the rest run ending at ``t`` (covered by the rule above
   when the arm holds still while the gripper moves; added explicitly otherwise, at the last state
   before the arm moves again);
@@ -72,6 +74,7 @@ def _world_to_tcp(tcp_pose: np.ndarray, p: np.ndarray) -> np.ndarray:
 def extract_keyframes(
     log: dict[str, np.ndarray],
     rest_speed: float = 0.02,
+    dip_speed: float = 0.05,
     contact_move: float = 0.005,
     min_move: float = 0.01,
 ) -> list[Keyframe]:
@@ -81,6 +84,7 @@ def extract_keyframes(
         log: :meth:`EpisodeLog.arrays` output (``tcp``, ``qvel``, ``gripper``, ``actors``; TCP and
             actor poses in the same frame).
         rest_speed: joint-speed threshold (rad/s) of "arm at rest".
+        dip_speed: threshold (rad/s) of a local speed minimum that also counts as rest.
         contact_move: displacement (m) of a non-held object that marks a contact segment.
         min_move: a candidate closer than this (m, and 0.05 rad) to the previous keyframe with the
             same gripper command is dropped.
@@ -92,7 +96,11 @@ def extract_keyframes(
     n = len(tcp)
     if n < 2:
         raise ValueError(f"trajectory has {n} states; need at least one step")
-    rest = np.linalg.norm(qvel, axis=1) < rest_speed  # (T+1,)
+    speed = np.linalg.norm(qvel, axis=1)  # (T+1,)
+    rest = speed < rest_speed  # (T+1,)
+    padded = np.pad(speed, 3, mode="edge")
+    window_min = np.min(np.lib.stride_tricks.sliding_window_view(padded, 7), axis=1)  # (T+1,)
+    rest |= (speed < dip_speed) & (speed <= window_min)
     changed = np.r_[False, grip[1:] != grip[:-1]]  # (T+1,)
 
     candidates: list[int] = []

@@ -45,8 +45,9 @@ class OraclePolicy:
 
     The solution runs in the oracle's own env (same task, kwargs, seed and variation), so the
     evaluated env is untouched; the keyframes are then returned one per ``act``, the last one
-    repeated when exhausted. An episode whose solution fails yields an empty plan, and the oracle
-    then holds the current pose. It checks the harness: executor, success detection, resuming.
+    repeated when exhausted. An episode whose solution fails yields an empty plan; the oracle then
+    returns a NaN action, which the executor rejects (``invalid_action``), ending the episode.
+    It checks the harness: executor, success detection, resuming.
     """
 
     def __init__(self) -> None:
@@ -69,8 +70,7 @@ class OraclePolicy:
 
     def act(self, obs: Observation) -> Action:
         if not self._plan:
-            p = obs.proprio[0].numpy()
-            return _action(p[9:12], p[12:16], bool(p[16] > 0.5), True)
+            return _action([np.nan] * 3, [1.0, 0.0, 0.0, 0.0], True, True)
         kf = self._plan[min(self._k, len(self._plan) - 1)]
         self._k += 1
         return _action(kf.xyz, kf.quat, kf.gripper_open, kf.ignore_collision)

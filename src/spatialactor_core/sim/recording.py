@@ -58,7 +58,7 @@ class EpisodeLog:
 class StepLog(gym.Wrapper):
     """Records an :class:`EpisodeLog` per episode; ``success_once`` is reset with the env."""
 
-    def __init__(self, env: gym.Env, rest_speed: float = 0.02) -> None:
+    def __init__(self, env: gym.Env, rest_speed: float = 0.05) -> None:
         super().__init__(env)
         self.rest_speed = rest_speed
         self.log = EpisodeLog()

@@ -214,7 +214,7 @@ def train(
                     run_dir, step + 1, policy, optimizer,
                     {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
                      "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
-                     "pipeline_hash": config_hash(cfg.pipeline)},
+                     "pipeline_hash": config_hash(cfg.pipeline), "world_size": world},
                 )  # fmt: skip
                 last_ckpt_time = time.monotonic()
     except BaseException as exc:
