@@ -70,7 +70,7 @@ def test_pipeline_variant_trains_every_trainable_parameter(name: str) -> None:
     torch.manual_seed(0)
     start = time.perf_counter()
     policy = build_policy(tiny_pipeline_config(**VARIANTS[name]), REGISTRY)
-    assert time.perf_counter() - start < 1.0
+    assert time.perf_counter() - start < 2.0  # six slots + neck + transformer; ~0.05 s on an idle core
     obs, target = tiny_batch()
     losses = policy.loss(obs, target)
     assert torch.isfinite(losses["total"])

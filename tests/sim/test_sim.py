@@ -190,3 +190,26 @@ def test_demos_keyframes_resume_and_dataset(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "1/1=100.00%" in out.stdout + out.stderr
+
+
+def test_perturbations():
+    from spatialactor_core.sim.demos import make_env
+    from spatialactor_core.sim.observation import capture
+
+    e = make_env(TASK, perturb="camera_pose")
+    poses = []
+    for seed in (0, 1, 0):
+        e.reset(seed=seed)
+        poses.append(capture(e).cam_to_world[0, :3])  # static cameras
+    assert torch.equal(poses[0], poses[2]) and not torch.allclose(poses[0], poses[1])
+    e.close()
+    e = make_env("SA-StackColorCube-v1", perturb="mo_size")
+    sizes = []
+    for seed in (0, 1):
+        _, info = e.reset(seed=seed)
+        assert info["reconfigure"]
+        sizes.append(e.unwrapped.cube_half_sizes[0])
+    assert sizes[0] != sizes[1] and all(0.015 <= s <= 0.025 for s in sizes)
+    e.close()
+    with pytest.raises(ValueError, match="size perturbations"):
+        make_env("SA-PlugCharger-v1", perturb="ro_size")

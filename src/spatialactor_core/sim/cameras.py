@@ -2,8 +2,9 @@
 
 Poses are in ManiSkill's world frame of the table scene (table top at ``z = 0``, workspace around
 the origin, Panda base at ``x = -0.615``). The shoulder cameras sit about 0.5 m from the
-workspace centre with a 1 rad field of view so that a 4 cm cube covers roughly 70 px at 128^2
-(DESIGN 4b: the first rig's shoulder cameras gave ~41 px, too few to read colours). The wrist
+workspace centre with a 1 rad field of view: a 4 cm cube covers a median 124-230 px in them at
+128^2 (front 145, wrist 253; ``benchmarks/camera_coverage.py``), against ~41 px with the first
+rig's shoulder cameras (DESIGN 4b). The wrist
 camera is mounted on the Panda hand link at the RealSense mount of ManiSkill's
 ``panda_wristcam`` URDF, looking along the approach axis.
 

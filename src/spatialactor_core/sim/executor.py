@@ -47,9 +47,14 @@ class KeyframeExecutor:
         max_keyframes: keyframes allowed per episode (DESIGN 3: 25).
         rrt_fallback: try RRTConnect when the screw motion fails.
         points_per_object: surface samples per object box in the collision world.
+        settle_steps: control steps holding the final joint target after a path, so that the PD
+            controller reaches the pose (matters for millimetre insertions under load).
     """
 
-    def __init__(self, env, max_keyframes: int = 25, rrt_fallback: bool = True, points_per_object: int = 256) -> None:
+    def __init__(
+        self, env, max_keyframes: int = 25, rrt_fallback: bool = True, points_per_object: int = 256, settle_steps: int = 5
+    ) -> None:
+        self.settle_steps = settle_steps
         self.env = env
         self.max_keyframes = max_keyframes
         self.rrt_fallback = rrt_fallback
@@ -104,7 +109,7 @@ class KeyframeExecutor:
         n0 = len(self.env.log) if hasattr(self.env, "log") else 0
         self.planner.set_collision_points(None if ignore else self._collision_points())
         try:
-            used = self.planner.move(self.world_pose(xyz, quat), rrt_fallback=self.rrt_fallback)
+            used = self.planner.move(self.world_pose(xyz, quat), rrt_fallback=self.rrt_fallback, refine_steps=self.settle_steps)
         except PlanningFailed:
             return ExecResult("planning_failed")
         finally:

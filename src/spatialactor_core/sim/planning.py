@@ -116,7 +116,7 @@ class ChainPlanner:
             raise PlanningFailed(f"screw motion to {pose} failed")
         self.follow(result, refine_steps)
 
-    def move(self, pose, rrt_fallback: bool = True) -> str:
+    def move(self, pose, rrt_fallback: bool = True, refine_steps: int = 0) -> str:
         """Screw motion, falling back to RRTConnect; returns the planner used."""
         result = self.plan_screw(pose)
         used = "screw"
@@ -124,7 +124,7 @@ class ChainPlanner:
             result, used = self.plan_rrt(pose), "rrt"
         if result is None:
             raise PlanningFailed(f"no screw or RRTConnect path to {pose}")
-        self.follow(result)
+        self.follow(result, refine_steps)
         return used
 
     def set_gripper(self, open_: bool, steps: int = 6, closed_state: float | None = None) -> None:

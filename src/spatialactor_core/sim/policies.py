@@ -46,7 +46,8 @@ class OraclePolicy:
     The solution runs in the oracle's own env (same task, kwargs, seed and variation), so the
     evaluated env is untouched; the keyframes are then returned one per ``act``, the last one
     repeated when exhausted. An episode whose solution fails yields an empty plan; the oracle then
-    returns a NaN action, which the executor rejects (``invalid_action``), ending the episode.
+    returns a NaN action, which the executor rejects (``invalid_action``), ending the episode; so
+    does the end of a plan (after repeating its last keyframe once).
     It checks the harness: executor, success detection, resuming.
     """
 
@@ -69,7 +70,7 @@ class OraclePolicy:
         self._k = 0
 
     def act(self, obs: Observation) -> Action:
-        if not self._plan:
+        if not self._plan or self._k > len(self._plan):  # no plan, or plan done (+1 repeat)
             return _action([np.nan] * 3, [1.0, 0.0, 0.0, 0.0], True, True)
         kf = self._plan[min(self._k, len(self._plan) - 1)]
         self._k += 1

@@ -145,7 +145,9 @@ def train(
         optimizer.load_state_dict(opt_state)
     module: nn.Module = _LossModule(policy)
     if world > 1:
-        module = nn.parallel.DistributedDataParallel(module, device_ids=[dev.index] if dev.type == "cuda" else None)
+        module = nn.parallel.DistributedDataParallel(
+            module, device_ids=[dev.index] if dev.type == "cuda" else None, find_unused_parameters=True
+        )
 
     from ..tracking import Tracker, default_tracking_uri
 

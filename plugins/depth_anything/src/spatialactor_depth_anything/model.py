@@ -147,13 +147,28 @@ def load_expert_checkpoint(
     return model.eval()
 
 
-def _check_backbone(config: Any, size: BackboneSize, *, path: Path, owner: str, expected: str) -> None:
-    want = {"hidden_size": size.hidden, "num_hidden_layers": size.blocks, "num_attention_heads": size.heads,
+def _backbone_fields(size: BackboneSize) -> dict[str, int]:
+    return {"hidden_size": size.hidden, "num_hidden_layers": size.blocks, "num_attention_heads": size.heads,
             "patch_size": size.patch}  # fmt: skip
+
+
+def _check_backbone(
+    config: Any,
+    size: BackboneSize,
+    *,
+    path: Path,
+    owner: str,
+    expected: str,
+    sizes: Mapping[str, BackboneSize] | None = None,
+) -> None:
+    want = _backbone_fields(size)
     diff = {k: (getattr(config, k, None), v) for k, v in want.items() if getattr(config, k, None) != v}
     if diff:
         shown = ", ".join(f"{k}={got} (expected {v})" for k, (got, v) in diff.items())
-        raise WeightsError(f"{owner}: {path} holds another backbone than {expected}: {shown}")
+        match = [n for n, s in (sizes or {}).items()
+                 if all(getattr(config, k, None) == v for k, v in _backbone_fields(s).items())]  # fmt: skip
+        hint = f"; the checkpoint is variant {match[0]!r}: set variant: {match[0]}" if match else ""
+        raise WeightsError(f"{owner}: {path} holds another backbone than {expected}: {shown}{hint}")
 
 
 def _blocks(backbone: nn.Module) -> tuple[nn.Module, str]:
@@ -256,7 +271,7 @@ class ViTTapExpert(DepthExpert):
         else:
             model = load_expert_checkpoint(weights, model_type=cls.model_type, owner=owner)
             _check_backbone(model.backbone.config, size, path=Path(weights), owner=owner,
-                            expected=f"{cls.__name__} {variant!r}")  # fmt: skip
+                            expected=f"{cls.__name__} {variant!r}", sizes=cls.sizes)  # fmt: skip
             backbone = model.backbone
         return cls(backbone, layer_ids=layer_ids, image_size=image_size, input_size=input_size, freeze=freeze)
 

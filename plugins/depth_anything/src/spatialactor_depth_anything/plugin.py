@@ -1,7 +1,9 @@
 """Hook implementations of spatialactor-depth-anything: the depth-expert kinds
-``depth_anything_v2``, ``depth_anything_v1`` and ``zoedepth``."""
+``depth_anything_v2``, ``depth_anything_v1`` and ``zoedepth``, and the ``pretrain-expert`` command."""
 
 from __future__ import annotations
+
+import argparse
 
 from spatialactor_core.build import BuildContext
 from spatialactor_core.hookspecs import hookimpl
@@ -14,6 +16,7 @@ __all__ = [
     "build_depth_anything_v1",
     "build_depth_anything_v2",
     "build_zoedepth",
+    "spatialactor_add_commands",
     "spatialactor_register_components",
     "tiny_depth_anything_v1",
     "tiny_depth_anything_v2",
@@ -76,3 +79,11 @@ def spatialactor_register_components(registry: ComponentRegistry) -> None:
     registry.add(DepthAnythingV2Config, build=build_depth_anything_v2, tiny=tiny_depth_anything_v2)
     registry.add(DepthAnythingV1Config, build=build_depth_anything_v1, tiny=tiny_depth_anything_v1)
     registry.add(ZoeDepthConfig, build=build_zoedepth, tiny=tiny_zoedepth)
+
+
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``spatialactor pretrain-expert`` (handler and heavy imports in :mod:`.commands`)."""
+    from .commands import add_pretrain_command
+
+    add_pretrain_command(subparsers)

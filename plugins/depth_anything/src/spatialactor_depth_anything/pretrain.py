@@ -1,0 +1,323 @@
+"""Depth pretraining of a Depth-Anything-V2-architecture expert from RGB to clean depth.
+
+The model is transformers' ``DepthAnythingForDepthEstimation`` built from
+:func:`~.model.depth_anything_config` ("v2", variant) with the *metric* depth head
+(``sigmoid * max_depth``, as Depth-Anything-V2's metric checkpoints), so that predictions are
+positive and the log losses of :mod:`.losses` apply. It is trained with
+``si_log_loss + grad_weight * gradient_matching_loss`` on random crops (resized to ``input_size``,
+a multiple of the patch) with horizontal flips, AdamW, linear warm-up and cosine decay.
+
+Resuming: the batch of step ``t`` depends only on ``(seed, t)``, and ``train/state.pt`` (model,
+optimizer, schedule, step, loss history) is written atomically every ``checkpoint_seconds`` and
+on interruption; a killed run restarted with ``resume=True`` continues at the saved step and
+reaches the same weights as an uninterrupted one. The final model is written with
+``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is a
+``depth_anything_v2`` expert checkpoint (``weights: {name: ..., path: DIR}``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from jaxtyping import Float, UInt8
+from spatialactor_core.errors import ConfigError
+from torch import Tensor
+
+from .config import DA_VARIANTS
+from .losses import depth_errors, depth_loss
+
+__all__ = [
+    "STATE_FILE",
+    "TrainConfig",
+    "build_depth_model",
+    "evaluate_depth",
+    "predict_depth",
+    "train_expert",
+    "write_card",
+]
+
+STATE_FILE = "train/state.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of :func:`train_expert` (all recorded in the card and the checkpoint)."""
+
+    variant: str = "tiny"
+    steps: int = 3000
+    batch_size: int = 8
+    lr: float = 5e-4
+    weight_decay: float = 0.01
+    warmup: int = 100
+    grad_weight: float = 0.5
+    variance_focus: float = 0.85
+    max_depth: int = 10
+    input_size: int = 126
+    min_crop: float = 0.8
+    seed: int = 0
+    checkpoint_seconds: float = 120.0
+
+    def __post_init__(self) -> None:
+        if self.variant not in DA_VARIANTS:
+            raise ConfigError(f"variant={self.variant!r}; expected one of {sorted(DA_VARIANTS)}")
+        patch = DA_VARIANTS[self.variant].patch
+        if self.input_size % patch:
+            raise ConfigError(f"input_size={self.input_size} is not a multiple of the patch size {patch}")
+        if self.steps < 1 or self.batch_size < 1:
+            raise ConfigError(f"steps={self.steps} and batch_size={self.batch_size} must be >= 1")
+        if not 0.1 <= self.min_crop <= 1.0:
+            raise ConfigError(f"min_crop={self.min_crop} must be in [0.1, 1]")
+
+
+def build_depth_model(variant: str, max_depth: int = 10) -> Any:
+    """A randomly initialised ``DepthAnythingForDepthEstimation`` (v2 architecture, metric head)."""
+    from transformers import DepthAnythingForDepthEstimation
+
+    from .model import depth_anything_config
+
+    cfg = depth_anything_config("v2", variant)
+    cfg.depth_estimation_type = "metric"
+    cfg.max_depth = int(max_depth)
+    return DepthAnythingForDepthEstimation(cfg)
+
+
+def _normalise(rgb: Tensor) -> Tensor:
+    from .model import IMAGENET_MEAN, IMAGENET_STD
+
+    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    return (rgb - mean) / std
+
+
+def predict_depth(
+    model: Any, rgb: UInt8[Tensor, "N H W 3"], input_size: int, batch_size: int = 32
+) -> Float[Tensor, "N H W"]:
+    """Metric depth of images ``rgb`` (uint8, channels last) at their own resolution."""
+    out = []
+    model.eval()
+    with torch.no_grad():
+        for chunk in rgb.split(batch_size):
+            x = chunk.permute(0, 3, 1, 2).float().div(255.0)  # (n, 3, H, W)
+            h, w = x.shape[-2:]
+            x = F.interpolate(x, size=(input_size, input_size), mode="bilinear", align_corners=False)
+            pred = model(pixel_values=_normalise(x)).predicted_depth  # (n, S, S)
+            pred = F.interpolate(pred[:, None], size=(h, w), mode="bilinear", align_corners=False)[:, 0]  # (n, H, W)
+            out.append(pred)
+    return torch.cat(out)
+
+
+def _batch(
+    rgb: Tensor, depth: Tensor, index: Tensor, step: int, cfg: TrainConfig
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The augmented batch of ``step``: depends only on ``(cfg.seed, step)``."""
+    g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+    pick = index[torch.randint(len(index), (cfg.batch_size,), generator=g)]
+    h, w = rgb.shape[1:3]
+    xs, ds = [], []
+    for i in pick.tolist():
+        frac = cfg.min_crop + (1.0 - cfg.min_crop) * float(torch.rand((), generator=g))
+        ch, cw = max(2, round(h * frac)), max(2, round(w * frac))
+        top = int(torch.randint(h - ch + 1, (), generator=g))
+        left = int(torch.randint(w - cw + 1, (), generator=g))
+        x = rgb[i, top : top + ch, left : left + cw].permute(2, 0, 1).float().div(255.0)  # (3, ch, cw)
+        d = depth[i, top : top + ch, left : left + cw]  # (ch, cw)
+        if float(torch.rand((), generator=g)) < 0.5:
+            x, d = x.flip(-1), d.flip(-1)
+        xs.append(F.interpolate(x[None], size=(cfg.input_size,) * 2, mode="bilinear", align_corners=False)[0])
+        ds.append(F.interpolate(d[None, None], size=(cfg.input_size,) * 2, mode="nearest")[0, 0])
+    x, gt = torch.stack(xs), torch.stack(ds)  # (B, 3, S, S), (B, S, S)
+    valid = (gt > 0) & (gt < cfg.max_depth)
+    return _normalise(x), gt, valid
+
+
+def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
+    def f(step: int) -> float:
+        if step < cfg.warmup:
+            return (step + 1) / cfg.warmup
+        t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+        return 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, t)))
+
+    return f
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def evaluate_depth(
+    model: Any, rgb: Tensor, depth: Tensor, index: Tensor, cfg: TrainConfig
+) -> dict[str, float]:
+    """Mean abs-rel / delta1 (raw and median-scaled) of ``model`` on images ``index`` (no augmentation)."""
+    if len(index) == 0:
+        return {}
+    pred = predict_depth(model, rgb[index], cfg.input_size)  # (n, H, W)
+    gt = depth[index]
+    valid = (gt > 0) & (gt < cfg.max_depth)
+    out = {}
+    for tag, med in (("raw", False), ("median", True)):
+        err = depth_errors(pred, gt, valid, median_scale=med)
+        out[f"abs_rel_{tag}"] = float(err["abs_rel"].nanmean())
+        out[f"delta1_{tag}"] = float(err["delta1"].nanmean())
+    return out
+
+
+def train_expert(
+    rgb: UInt8[Tensor, "N H W 3"],
+    depth: Float[Tensor, "N H W"],
+    out_dir: str | Path,
+    cfg: TrainConfig,
+    *,
+    train_index: Tensor | None = None,
+    val_index: Tensor | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train (or resume training) an expert on ``rgb -> depth`` and save it into ``out_dir``.
+
+    Args:
+        rgb: ``(N, H, W, 3)`` uint8 images.
+        depth: ``(N, H, W)`` clean depth in metres (0 = invalid).
+        out_dir: output directory: the transformers checkpoint and ``train/state.pt``.
+        cfg: hyper-parameters.
+        train_index: images to train on (default: all).
+        val_index: images for the validation metrics at the end (default: none).
+        resume: continue from ``train/state.pt``; without it an existing state is an error.
+        stop_after: return after this many new steps, checkpointed, without saving the final model
+            (simulates an interruption; tests).
+        progress: tqdm bar.
+
+    Returns:
+        ``step`` (reached), ``done``, ``history`` (per-step losses), ``val`` metrics, ``model``, ``seconds``.
+
+    Raises:
+        ConfigError: a state exists without ``resume``, or it was written with another config.
+    """
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    state_path = out / STATE_FILE
+    train_index = torch.arange(len(rgb)) if train_index is None else train_index
+    val_index = torch.zeros(0, dtype=torch.long) if val_index is None else val_index
+    torch.manual_seed(cfg.seed)
+    model = build_depth_model(cfg.variant, cfg.max_depth)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
+    step, history, seconds = 0, [], 0.0
+    if state_path.exists():
+        if not resume:
+            raise ConfigError(f"{state_path} exists: pass --resume to continue that run, or use another --out")
+        state = torch.load(state_path, map_location="cpu", weights_only=False)
+        diff = {k: (v, asdict(cfg).get(k)) for k, v in state["config"].items() if asdict(cfg).get(k) != v}
+        diff.pop("checkpoint_seconds", None)
+        if diff:
+            shown = ", ".join(f"{k}={a!r} (saved) vs {b!r} (now)" for k, (a, b) in diff.items())
+            raise ConfigError(f"{state_path} was trained with another config: {shown}; use another --out")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        step, history, seconds = state["step"], state["history"], state["seconds"]
+
+    def save_state() -> None:
+        _atomic_torch_save(
+            {"config": asdict(cfg), "model": model.state_dict(), "optimizer": opt.state_dict(),
+             "scheduler": sched.state_dict(), "step": step, "history": history,
+             "seconds": seconds + time.perf_counter() - t_start},
+            state_path,
+        )  # fmt: skip
+
+    t_start = last_save = time.perf_counter()
+    bar = tqdm(total=cfg.steps, initial=step, desc=f"pretrain {cfg.variant}", unit="step", disable=not progress)
+    new = 0
+    model.train()
+    try:
+        while step < cfg.steps:
+            x, gt, valid = _batch(rgb, depth, train_index, step, cfg)
+            pred = model(pixel_values=x).predicted_depth  # (B, S, S)
+            loss, terms = depth_loss(pred, gt, valid, grad_weight=cfg.grad_weight, variance_focus=cfg.variance_focus)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            sched.step()
+            step += 1
+            new += 1
+            history.append({"step": step, "lr": opt.param_groups[0]["lr"], **terms})
+            bar.update(1)
+            bar.set_postfix(loss=f"{terms['loss']:.3f}")
+            if stop_after is not None and new >= stop_after:
+                break
+            if time.perf_counter() - last_save > cfg.checkpoint_seconds:
+                save_state()
+                last_save = time.perf_counter()
+    except KeyboardInterrupt:
+        save_state()
+        raise
+    finally:
+        bar.close()
+    save_state()
+    total_s = seconds + time.perf_counter() - t_start
+    done = step >= cfg.steps
+    val: dict[str, float] = {}
+    if done:
+        model.eval()
+        val = evaluate_depth(model, rgb, depth, val_index, cfg)
+        model.save_pretrained(out)
+    return {"step": step, "done": done, "history": history, "val": val, "model": model.eval(), "seconds": total_s}
+
+
+def write_card(out_dir: str | Path, card: dict[str, Any]) -> None:
+    """``expert_card.json`` and a README.md of the expert (data, training, metrics)."""
+    out = Path(out_dir)
+    (out / "expert_card.json").write_text(json.dumps(card, indent=1, default=str) + "\n")
+    data, train, metrics = card.get("data", {}), card.get("training", {}), card.get("metrics", {})
+    lines = [
+        f"# Depth expert `{card.get('kind', 'depth_anything_v2')}` / variant `{train.get('variant')}`",
+        "",
+        "A Depth-Anything-V2-architecture model (transformers `DepthAnythingForDepthEstimation`, metric head) "
+        "pretrained by `spatialactor pretrain-expert` from RGB to clean simulated depth. Use it as",
+        "",
+        f"    depth_expert: {{kind: depth_anything_v2, variant: {train.get('variant')}, "
+        f"weights: {{name: pretrained-expert, path: {out}}}}}",
+        "",
+        "## Data",
+        "",
+        f"- suite `{data.get('suite')}`, tasks: {', '.join(data.get('tasks', []))}",
+        f"- {data.get('renders')} renders ({data.get('scenes_per_task')} scenes per task x {data.get('arm_poses')} "
+        f"arm poses x {len(data.get('views', []))} views) at {data.get('size')}x{data.get('size')}",
+        f"- cameras: {', '.join(data.get('views', []))}; pose jitter {data.get('pose_jitter')} m; "
+        f"light jitter {data.get('light_jitter')}; arm noise {data.get('arm_noise')} rad",
+        f"- seeds: {data.get('seeds_rule')}",
+        "",
+        "## Training",
+        "",
+        "```json",
+        json.dumps(train, indent=1),
+        "```",
+        "",
+        "## Metrics (validation renders: held-out training-seed scenes)",
+        "",
+        "```json",
+        json.dumps(metrics, indent=1),
+        "```",
+        "",
+    ]
+    (out / "README.md").write_text("\n".join(lines))
