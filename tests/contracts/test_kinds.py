@@ -1,8 +1,8 @@
 """Contract tests over every registered kind: they grow automatically as plugins add kinds.
 
 For each kind: its tiny variant builds on the CPU in under a second, its forward matches its
-declared feature specs, produces no NaN, sends gradients to every trainable parameter, and a
-seeded build + forward is deterministic.
+declared feature specs, produces no NaN, sends gradients to every trainable parameter, its state
+dict round-trips through safetensors, and a seeded build + forward is deterministic.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 
 import pytest
 import torch
+from safetensors.torch import load_file, save_file
 
 from spatialactor_core import Catalog
 from spatialactor_core.build import BuildContext
@@ -100,7 +101,7 @@ def _build(cat: Catalog, entry: KindEntry) -> tuple[torch.nn.Module, dict[str, A
 
 
 @pytest.mark.parametrize("entry", all_kinds(), ids=lambda e: f"{e.slot}-{e.kind}")
-def test_kind_contract(cat: Catalog, entry: KindEntry) -> None:
+def test_kind_contract(cat: Catalog, entry: KindEntry, tmp_path) -> None:
     _build(cat, entry)  # warm imports of the upstream library
     torch.manual_seed(0)
     start = time.perf_counter()
@@ -117,6 +118,11 @@ def test_kind_contract(cat: Catalog, entry: KindEntry) -> None:
         sum(o.float().square().mean() for o in outputs if o.requires_grad).backward()
         missing = [n for n, p in trainable if p.grad is None]
         assert not missing, f"{entry.kind}: no gradient reaches {missing[:5]}"
+
+    # the state dict saves to safetensors (no aliased tensors) and loads back strictly
+    path = tmp_path / "kind.safetensors"
+    save_file({k: v.detach().contiguous() for k, v in module.state_dict().items()}, str(path))
+    module.load_state_dict(load_file(str(path)), strict=True)
 
     torch.manual_seed(0)
     again = _run(entry, *_build(cat, entry))

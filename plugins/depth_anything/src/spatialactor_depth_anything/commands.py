@@ -41,6 +41,8 @@ def add_pretrain_command(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=8, help="images per step (default 8)")
     p.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (default 5e-4)")
     p.add_argument("--seed", type=int, default=0, help="training seed (init and batches)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on a shared 2-core "
+                   "machine the tiny model ran 0.2-1.7 steps/s with 2 threads and ~10 with 1); 0 = torch default")
     p.add_argument("--cache", type=Path, default=None, help="render cache directory (default OUT/cache)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in OUT")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -101,6 +103,8 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -
     from .pretrain import train_expert, write_card
     from .scenes import load_cache, render_cache
 
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     cache = args.cache or out / "cache"
@@ -143,7 +147,8 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -
                      "gradient_matching (MiDaS, 4 scales, log residual)", "optimizer": "AdamW, warm-up + cosine"},
         "metrics": {"steps_done": result["step"], "train_seconds": round(result["seconds"], 1),
                     **_summary(result["history"]), "validation": result["val"]},
-        "machine": {"cpu": _cpu_model(), "python": platform.python_version(), "torch": torch.__version__},
+        "machine": {"cpu": _cpu_model(), "python": platform.python_version(), "torch": torch.__version__,
+                    "threads": torch.get_num_threads()},
         "command": "spatialactor pretrain-expert " + " ".join(_argv(args)),
     }  # fmt: skip
     if not result["done"]:
@@ -157,7 +162,7 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -
 def _argv(args: argparse.Namespace) -> list[str]:
     out = []
     for key in ("suite", "out", "variant", "steps", "scenes", "arm_poses", "views", "size", "pose_jitter",
-                "batch_size", "lr", "seed"):  # fmt: skip
+                "batch_size", "lr", "seed", "threads"):  # fmt: skip
         out += [f"--{key.replace('_', '-')}", str(getattr(args, key))]
     return out
 

@@ -211,7 +211,9 @@ class ViTTapExpert(DepthExpert):
         if getattr(emb, "mask_token", None) is not None:
             emb.mask_token = None  # only used for masked-image pretraining; never reaches an output
         self.backbone = backbone
-        self.norm = backbone.layernorm if getattr(cfg, "apply_layernorm", False) else None
+        # The backbone's own final norm, called through the backbone (no second module name, so
+        # state dicts have no aliased tensors).
+        self._apply_norm = bool(getattr(cfg, "apply_layernorm", False))
         if hasattr(backbone, "beit"):
             backbone.beit.layernorm = nn.Identity()  # BEiT's backbone outputs are un-normed
         self.register_buffer("pixel_mean", torch.tensor(self.mean).view(1, 3, 1, 1), persistent=False)
@@ -293,8 +295,8 @@ class ViTTapExpert(DepthExpert):
         out = {}
         for i in self.layer_ids:
             tokens = hidden[i + 1]  # (N, prefix + h*w, C)
-            if self.norm is not None:
-                tokens = self.norm(tokens)
+            if self._apply_norm:
+                tokens = self.backbone.layernorm(tokens)
             tokens = tokens[:, tokens.shape[1] - h * w :]  # (N, h*w, C)
             out[f"layer{i}"] = rearrange(tokens, "n (h w) c -> n c h w", h=h, w=w)  # (N, C, h, w)
         return out

@@ -8,10 +8,10 @@ positive and the log losses of :mod:`.losses` apply. It is trained with
 a multiple of the patch) with horizontal flips, AdamW, linear warm-up and cosine decay.
 
 Resuming: the batch of step ``t`` depends only on ``(seed, t)``, and ``train/state.pt`` (model,
-optimizer, schedule, step, loss history) is written atomically every ``checkpoint_seconds`` and
-on interruption; a killed run restarted with ``resume=True`` continues at the saved step and
-reaches the same weights as an uninterrupted one. The final model is written with
-``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is a
+optimizer, schedule, step, loss history) is written atomically every ``checkpoint_seconds`` and on
+interruption (Ctrl-C or SIGTERM; a SIGKILL loses the steps since the last save). A killed run
+restarted with ``resume=True`` continues at the saved step and reaches the same weights as an
+uninterrupted one. The final model is written with ``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is a
 ``depth_anything_v2`` expert checkpoint (``weights: {name: ..., path: DIR}``).
 """
 
@@ -20,7 +20,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -244,6 +246,10 @@ def train_expert(
             state_path,
         )  # fmt: skip
 
+    def on_term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # SIGTERM (kill, schedulers) saves the state like Ctrl-C
+
+    previous = signal.signal(signal.SIGTERM, on_term) if threading.current_thread() is threading.main_thread() else None
     t_start = last_save = time.perf_counter()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"pretrain {cfg.variant}", unit="step", disable=not progress)
     new = 0
@@ -273,6 +279,8 @@ def train_expert(
         raise
     finally:
         bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     save_state()
     total_s = seconds + time.perf_counter() - t_start
     done = step >= cfg.steps
