@@ -32,11 +32,6 @@ class RowResult:
     run_dir: str
 
 
-def _camera_rig(resolved: Resolved) -> dict[str, Any]:
-    model = resolved.config.pipeline.model
-    return {"views": tuple(model.views), "width": model.image_size, "height": model.image_size}
-
-
 def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int) -> Path:
     """The demonstration set of ``suite`` under ``data_root``, generated (or completed) if needed."""
     from .sim.demos import generate_demos
@@ -49,7 +44,7 @@ def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int) 
 def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir: Path, noise: str) -> dict[str, Any]:
     """Evaluate a checkpoint on the config's eval protocol at one noise level (resumable)."""
     from .checkpoint import load_policy
-    from .policy_io import LearnedPolicy
+    from .policy_io import LearnedPolicy, camera_rig_of
     from .sim.evaluate import evaluate
 
     ecfg = resolved.config.eval
@@ -60,7 +55,7 @@ def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir
     return evaluate(
         factory, ecfg.suite, ecfg.episodes, list(ecfg.seeds), noise=None if noise == "none" else noise,
         out_dir=run_dir / f"eval-{noise}", policy_name=f"checkpoint:{checkpoint.name}", max_keyframes=ecfg.max_keyframes,
-        camera_rig=_camera_rig(resolved),
+        camera_rig=camera_rig_of(checkpoint),
     )  # fmt: skip
 
 

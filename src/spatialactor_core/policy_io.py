@@ -11,7 +11,7 @@ import torch
 from .errors import WeightsError
 from .interfaces.types import Action, Observation
 
-__all__ = ["LearnedPolicy", "find_checkpoint", "load_policy"]
+__all__ = ["LearnedPolicy", "camera_rig_of", "find_checkpoint", "load_policy"]
 
 
 def find_checkpoint(path: str | Path) -> Path:
@@ -29,6 +29,16 @@ def find_checkpoint(path: str | Path) -> Path:
     if latest is not None:
         return latest
     raise WeightsError(f"{path}: not a policy checkpoint (no config.json) nor a run directory (no checkpoints/latest)")
+
+
+def camera_rig_of(checkpoint: Path) -> dict[str, Any]:
+    """The camera rig a checkpoint was trained with: its views and square image size."""
+    from .checkpoint import read_checkpoint_config
+
+    model = read_checkpoint_config(checkpoint)[0].get("model", {})
+    size = int(model.get("image_size", 128))
+    return {"views": tuple(model.get("views", ("front", "left_shoulder", "right_shoulder", "wrist"))), "width": size,
+            "height": size}  # fmt: skip
 
 
 class LearnedPolicy:

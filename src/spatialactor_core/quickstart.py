@@ -32,7 +32,7 @@ def run_quickstart(
 ) -> dict[str, Any]:
     """Run demos -> train -> evaluate (learned and random); return the summary table rows."""
     from .catalog import Catalog
-    from .policy_io import LearnedPolicy
+    from .policy_io import LearnedPolicy, camera_rig_of
     from .sim.demos import generate_demos
     from .sim.evaluate import evaluate
     from .sim.policies import RandomPolicy
@@ -62,7 +62,8 @@ def run_quickstart(
 
     summaries = {
         "spatialactor (tiny, trained)": evaluate(learned, suite, episodes, seeds, out_dir=out / "eval" / "learned",
-                                                 policy_name=f"checkpoint:{result.checkpoint}", videos=1),
+                                                 policy_name=f"checkpoint:{result.checkpoint}", videos=1,
+                                                 camera_rig=camera_rig_of(result.checkpoint)),
         "random": evaluate(lambda: RandomPolicy(seed=0), suite, episodes, seeds, out_dir=out / "eval" / "random",
                            policy_name="random"),
     }  # fmt: skip

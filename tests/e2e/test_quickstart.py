@@ -29,3 +29,10 @@ def test_quickstart_end_to_end(tmp_path, capsys):
     # a second run re-uses the demos and the finished training run
     assert main(["quickstart", "--out", str(tmp_path), "--per-variation", "1", "--steps", "2",
                  "--episodes", "1", "--workers", "1"]) == 0  # fmt: skip
+    # the trained run evaluates from the command line with the views it was trained on
+    run_dir = next((tmp_path / "runs").glob("spatialactor-*"))
+    capsys.readouterr()
+    assert main(["eval", "--policy", str(run_dir), "--suite", "smoke", "--episodes", "1", "--seeds", "0",
+                 "--out", str(tmp_path / "cli-eval")]) == 0  # fmt: skip
+    assert "mean success" in capsys.readouterr().out
+    assert main(["eval", "--policy", str(tmp_path / "nothing-here"), "--suite", "smoke"]) == 2

@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from ..errors import SpatialActorError
+
 __all__ = ["add_subcommands", "cmd_demos", "cmd_eval"]
 
 NOISE_CHOICES = ("light", "middle", "heavy", "holes", "flying_pixels", "depth_gaussian")
@@ -50,19 +52,21 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
 
 def _load_policy(spec: str):
-    """``(factory, name)`` for ``oracle``, ``random`` or a checkpoint path."""
+    """``(factory, name, camera rig)`` for ``oracle``, ``random`` or a checkpoint path; a
+    checkpoint is evaluated with the views and image size it was trained on."""
     from .policies import OraclePolicy, RandomPolicy
 
     if spec == "oracle":
-        return OraclePolicy, "oracle"
+        return OraclePolicy, "oracle", None
     if spec == "random":
-        return RandomPolicy, "random"
+        return RandomPolicy, "random", None
     path = Path(spec)
     if not path.exists():
         raise FileNotFoundError(f"--policy {spec!r}: no such checkpoint file (or use 'oracle' / 'random')")
-    from spatialactor_core.policy_io import load_policy
+    from spatialactor_core.policy_io import camera_rig_of, find_checkpoint, load_policy
 
-    return (lambda: load_policy(path)), str(path)
+    ckpt = find_checkpoint(path)
+    return (lambda: load_policy(ckpt)), str(path), camera_rig_of(ckpt)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -72,8 +76,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         return _error(f"--episodes must be >= 1, got {args.episodes}")
     try:
-        factory, name = _load_policy(args.policy)
-    except FileNotFoundError as e:
+        factory, name, camera_rig = _load_policy(args.policy)
+    except (FileNotFoundError, SpatialActorError) as e:
         return _error(str(e))
     from .evaluate import evaluate
 
@@ -81,7 +85,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     try:
         summary = evaluate(
             factory, args.suite, episodes=args.episodes, seeds=args.seeds, noise=args.noise,
-            perturb=args.perturb, out_dir=out, videos=args.videos, policy_name=name,
+            perturb=args.perturb, out_dir=out, videos=args.videos, policy_name=name, camera_rig=camera_rig,
         )
     except ValueError as e:
         return _error(str(e))

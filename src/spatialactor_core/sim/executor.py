@@ -49,12 +49,21 @@ class KeyframeExecutor:
         points_per_object: surface samples per object box in the collision world.
         settle_steps: control steps holding the final joint target after a path, so that the PD
             controller reaches the pose (matters for millimetre insertions under load).
+        max_path_steps: a planned path longer than this (control steps, 20 Hz) counts as a
+            planning failure.
     """
 
     def __init__(
-        self, env, max_keyframes: int = 25, rrt_fallback: bool = True, points_per_object: int = 256, settle_steps: int = 5
+        self,
+        env,
+        max_keyframes: int = 25,
+        rrt_fallback: bool = True,
+        points_per_object: int = 256,
+        settle_steps: int = 5,
+        max_path_steps: int = 400,
     ) -> None:
         self.settle_steps = settle_steps
+        self.max_path_steps = max_path_steps
         self.env = env
         self.max_keyframes = max_keyframes
         self.rrt_fallback = rrt_fallback
@@ -109,7 +118,12 @@ class KeyframeExecutor:
         n0 = len(self.env.log) if hasattr(self.env, "log") else 0
         self.planner.set_collision_points(None if ignore else self._collision_points())
         try:
-            used = self.planner.move(self.world_pose(xyz, quat), rrt_fallback=self.rrt_fallback, refine_steps=self.settle_steps)
+            used = self.planner.move(
+                self.world_pose(xyz, quat),
+                rrt_fallback=self.rrt_fallback,
+                refine_steps=self.settle_steps,
+                max_path_steps=self.max_path_steps,
+            )
         except PlanningFailed:
             return ExecResult("planning_failed")
         finally:

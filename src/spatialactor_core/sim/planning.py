@@ -116,14 +116,21 @@ class ChainPlanner:
             raise PlanningFailed(f"screw motion to {pose} failed")
         self.follow(result, refine_steps)
 
-    def move(self, pose, rrt_fallback: bool = True, refine_steps: int = 0) -> str:
-        """Screw motion, falling back to RRTConnect; returns the planner used."""
+    def move(self, pose, rrt_fallback: bool = True, refine_steps: int = 0, max_path_steps: int | None = None) -> str:
+        """Screw motion, falling back to RRTConnect; returns the planner used.
+
+        Raises:
+            PlanningFailed: no path, or a path longer than ``max_path_steps`` control steps
+                (mplib's RRT occasionally returns huge detours; following one would take minutes).
+        """
         result = self.plan_screw(pose)
         used = "screw"
         if result is None and rrt_fallback:
             result, used = self.plan_rrt(pose), "rrt"
         if result is None:
             raise PlanningFailed(f"no screw or RRTConnect path to {pose}")
+        if max_path_steps is not None and len(result["position"]) > max_path_steps:
+            raise PlanningFailed(f"{used} path of {len(result['position'])} steps exceeds {max_path_steps}")
         self.follow(result, refine_steps)
         return used
 
