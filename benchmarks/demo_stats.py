@@ -56,6 +56,7 @@ def main() -> None:
     from spatialactor_core.sim.tasks import TASKS
 
     rows = {}
+    load0 = __import__("os").getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for task in suite_task_ids(args.suite):
             stats = demo_stats(task, args.demos, Path(tmp) / "scratch")
@@ -69,7 +70,9 @@ def main() -> None:
     lines = [
         "# Demo statistics", "",
         f"Command: `{cmd}`  ", f"Machine: {platform.processor() or platform.machine()}, {__import__('os').cpu_count()} CPUs, "
-        f"Python {platform.python_version()}, ManiSkill CPU sim + CPU (lavapipe) rendering.", "",
+        f"Python {platform.python_version()}, ManiSkill CPU sim + CPU (lavapipe) rendering.  ",
+        f"1-minute load average at start / end: {load0:.1f} / {__import__('os').getloadavg()[0]:.1f} (above 1: shared cores, "
+        "pessimistic times).", "",
         "| task | instruction template | variations | demo success | s / demo (with keyframe renders) | keyframes | keyframe-replay success | s / oracle episode |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]

@@ -39,6 +39,7 @@ def main() -> None:
     from spatialactor_core.sim.suites import suite_task_ids
 
     rows = []
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for task in suite_task_ids(args.suite):
             d = demo_stats(task, args.demos, Path(tmp) / "scratch")
@@ -52,7 +53,9 @@ def main() -> None:
         "# Simulation speed", "",
         f"Command: `{cmd}`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPU cores, no GPU; ManiSkill 3.0.1 physx_cpu + "
-        "SAPIEN CPU renderer (Mesa lavapipe); 4 cameras at 128x128.", "",
+        "SAPIEN CPU renderer (Mesa lavapipe); 4 cameras at 128x128.  ",
+        f"1-minute load average at start / end: {load0:.1f} / {os.getloadavg()[0]:.1f} "
+        "(above 1 means other processes shared the 2 cores and the times are pessimistic).", "",
         "| task | s / demo (median, incl. keyframe renders) | s / oracle episode (median, excl. policy) | under 3 s |",
         "| --- | --- | --- | --- |",
     ]
