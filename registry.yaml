@@ -128,6 +128,16 @@ configs:
     override:
       depth_expert: {kind: zoedepth, variant: nk}
 
+  spatialactor-sim-expert:
+    description: >-
+      SpatialActor whose frozen depth expert is the project's own Depth-Anything-V2 (tiny),
+      pre-trained on simulated RGB-D by `spatialactor pretrain-expert --suite core --out DIR`;
+      found as `spatialactor-expert-tiny` in a directory of $SPATIALACTOR_WEIGHTS.
+    paper: {table: tab:ablation, row: "Decouple + SGM + SPT, expert pre-trained offline in simulation"}
+    base: spatialactor
+    override:
+      depth_expert: {kind: depth_anything_v2, variant: tiny, weights: {name: spatialactor-expert-tiny}}
+
   spatialactor-single-view:
     paper: {table: tab:view, row: "single view, front (80.0)"}
     base: spatialactor
