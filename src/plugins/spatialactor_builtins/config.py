@@ -15,7 +15,6 @@ from spatialactor_core.config.base import (
     FusionConfig,
     GeometryEncoderConfig,
     PositionEncodingConfig,
-    Slot,
 )
 
 __all__ = [

@@ -7,16 +7,15 @@ Built from ``Dinov2Config`` with random init, or loaded from a local directory w
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from einops import rearrange
-from jaxtyping import Bool, Float
-from spatialactor_clip.model import ClipTextTower, freeze_, load_hf_checkpoint
+from jaxtyping import Float
+from spatialactor_clip.model import ClipEncoder, freeze_, load_hf_checkpoint
 from spatialactor_core.errors import WeightsError
-from spatialactor_core.interfaces.semantic import SemanticEncoder
 from spatialactor_core.interfaces.specs import FeatureSpec
 from torch import Tensor, nn
 from transformers import Dinov2Config, Dinov2Model
@@ -107,29 +106,5 @@ class DinoImageTower(nn.Module):
         return out
 
 
-class DinoEncoder(SemanticEncoder):
-    """DINOv2 image maps (optional) and CLIP text tokens."""
-
-    def __init__(self, image: DinoImageTower | None, text: ClipTextTower) -> None:
-        super().__init__()
-        self.image, self.text = image, text
-
-    @property
-    def feature_specs(self) -> Mapping[str, FeatureSpec]:
-        """Image features by name (``layer{i}``); empty if text-only."""
-        return dict(self.image.specs) if self.image is not None else {}
-
-    @property
-    def text_dim(self) -> int:
-        """Width of the text tokens (the CLIP text tower's)."""
-        return self.text.dim
-
-    def forward(self, rgb: Float[Tensor, "N 3 H W"]) -> dict[str, Float[Tensor, "N C h w"]]:
-        """Multi-level features of images in ``[0, 1]``; ``{}`` for a text-only encoder."""
-        return self.image(rgb) if self.image is not None else {}
-
-    def encode_text(
-        self, instruction: list[str], device: torch.device
-    ) -> tuple[Float[Tensor, "B L D"], Bool[Tensor, "B L"]]:
-        """Text tokens ``(B, L, D)`` and their validity mask."""
-        return self.text(instruction, device)
+class DinoEncoder(ClipEncoder):
+    """DINOv2 image maps (optional) and CLIP text tokens: the CLIP encoder with another image tower."""
