@@ -4,8 +4,6 @@ pipeline config and its hash), each written atomically (temporary file, then ``o
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -14,6 +12,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from .atomic import atomic_write
 from .config.base import PipelineConfig, WeightsRef, config_hash
 from .errors import WeightsError
 from .pipeline import SpatialActorPolicy, build_policy
@@ -32,17 +31,6 @@ WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_policy(policy: SpatialActorPolicy, directory: str | Path) -> Path:
     """Write ``policy``'s weights and resolved config to ``directory`` (created if needed).
 
@@ -53,10 +41,10 @@ def save_policy(policy: SpatialActorPolicy, directory: str | Path) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in policy.state_dict().items()}
     meta = {"config_hash": config_hash(policy.config), "pipeline": policy.config.model_dump(mode="json")}
-    _atomic_write(
+    atomic_write(
         directory / WEIGHTS_FILE, lambda p: save_file(tensors, str(p), metadata={"config_hash": meta["config_hash"]})
     )
-    _atomic_write(directory / CONFIG_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n"))
+    atomic_write(directory / CONFIG_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n"))
     return directory
 
 

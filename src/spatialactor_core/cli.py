@@ -10,6 +10,7 @@ from typing import Any
 
 import yaml
 
+from .config.registry_file import flatten
 from .errors import PluginError, SpatialActorError
 from .training.cli import add_resolution_args, add_run_args
 
@@ -89,18 +90,9 @@ def cmd_registry_show(args: argparse.Namespace) -> int:
 # -- ablate ------------------------------------------------------------------------------------
 
 
-def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(data, dict):
-        out: dict[str, Any] = {}
-        for key, value in data.items():
-            out.update(_flatten(value, f"{prefix}{key}."))
-        return out if data else {prefix[:-1]: {}}
-    return {prefix[:-1]: data}
-
-
 def config_diff(before: Any, after: Any) -> list[str]:
     """Human-readable ``path: old -> new`` lines between two configs (slot swaps shown whole)."""
-    a, b = _flatten(before.model_dump(mode="json")), _flatten(after.model_dump(mode="json"))
+    a, b = flatten(before.model_dump(mode="json")), flatten(after.model_dump(mode="json"))
     lines = []
     for key in sorted(set(a) | set(b)):
         if a.get(key, "<absent>") != b.get(key, "<absent>"):

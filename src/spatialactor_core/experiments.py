@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .atomic import atomic_write_text
 from .catalog import Catalog, Resolved
 from .errors import ConfigError
 
@@ -69,7 +70,6 @@ def run_row(
     tracking_uri: str | None = None,
 ) -> RowResult:
     """Train (or re-use) one resolved config, then evaluate it at each noise level."""
-    from .quickstart import suite_stats
     from .tracking import Tracker, default_tracking_uri
     from .training.trainer import train
 
@@ -78,8 +78,7 @@ def run_row(
     success: dict[str, tuple[float, float]] = {}
     for noise in noises:
         summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
-        mean, std, _ = suite_stats(summary)
-        success[noise] = (mean, std)
+        success[noise] = (summary["mean"], summary["std"])
     tracker = Tracker(
         experiment="spatialactor", run_name=result.run_dir.name,
         tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
@@ -159,10 +158,10 @@ def reproduce_table(
         "table": table, "paper_table": spec.get("paper"), "scale": scale, "command": command,
         "machine": _machine(), "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
     }  # fmt: skip
-    _atomic_write(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True))
+    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True))
     md = [f"# {table} ({spec.get('paper', '')}), scale `{scale}`", "", f"Command: `{command}`", "",
           f"Machine: {_machine()}", "", _format_rows(rows, noises, spec.get("paper_numbers")), ""]  # fmt: skip
-    _atomic_write(results_dir / f"{table}.md", "\n".join(md))
+    atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
     _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})")
     return results_dir / f"{table}.md"
 
@@ -179,12 +178,6 @@ def _machine() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores"
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str) -> None:

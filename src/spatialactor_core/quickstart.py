@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_subcommands", "run_quickstart", "suite_stats"]
+__all__ = ["add_subcommands", "run_quickstart"]
 
 ENTRY = "spatialactor"
 
@@ -76,7 +76,7 @@ def run_quickstart(
         tags={"config_name": ENTRY, "config_hash": resolved.hash, "kind": "quickstart"}, run_id=result.mlflow_run_id,
     )  # fmt: skip
     for name, summary in summaries.items():
-        tracker.log_metrics({f"eval/{_slug(name)}/success": suite_stats(summary)[0]}, result.steps)
+        tracker.log_metrics({f"eval/{_slug(name)}/success": summary["mean"]}, result.steps)
     tracker.log_artifact(out / "results.md")
     tracker.log_artifact(out / "results.png")
     print(table)
@@ -88,21 +88,10 @@ def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text).strip("_")
 
 
-def suite_stats(summary: dict[str, Any]) -> tuple[float, float, int]:
-    """Suite success: mean and std over seeds of the per-seed task-averaged success, and episodes."""
-    import numpy as np
-
-    tasks = summary["tasks"].values()
-    seeds = sorted({s for t in tasks for s in t["per_seed"]})
-    per_seed = [np.mean([t["per_seed"][s] for t in tasks if s in t["per_seed"]]) for s in seeds]
-    return float(np.mean(per_seed)), float(np.std(per_seed)), sum(t["episodes"] for t in tasks)
-
-
 def _table(summaries: dict[str, dict[str, Any]]) -> str:
     lines = ["| policy | success (mean ± std over seeds) | episodes |", "| --- | --- | --- |"]
     for name, s in summaries.items():
-        mean, std, n = suite_stats(s)
-        lines.append(f"| {name} | {100 * mean:.1f} ± {100 * std:.1f} % | {n} |")
+        lines.append(f"| {name} | {100 * s['mean']:.1f} ± {100 * s['std']:.1f} % | {s['episodes']} |")
     return "\n".join(lines)
 
 
@@ -114,8 +103,7 @@ def _plot(summaries: dict[str, dict[str, Any]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(4, 3))
     names = list(summaries)
-    stats = [suite_stats(summaries[n]) for n in names]
-    ax.bar(names, [100 * m for m, _, _ in stats], yerr=[100 * s for _, s, _ in stats])
+    ax.bar(names, [100 * summaries[n]["mean"] for n in names], yerr=[100 * summaries[n]["std"] for n in names])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
     ax.set_title("quickstart")

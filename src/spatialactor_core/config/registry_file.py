@@ -19,7 +19,7 @@ import yaml
 from ..errors import ConfigError, RegistryError
 from .base import SLOTS
 
-__all__ = ["RegistryEntry", "RegistryFile", "apply_sets", "deep_merge", "merge_override"]
+__all__ = ["RegistryEntry", "RegistryFile", "apply_sets", "deep_merge", "flatten", "merge_override"]
 
 SCHEMA_VERSION = 1
 ENTRY_KEYS = frozenset({"base", "paper", "pipeline", "override", "ablate", "data", "train", "eval", "description"})
@@ -176,6 +176,16 @@ def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, 
         else:
             out[key] = copy.deepcopy(value)
     return out
+
+
+def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as ``{"a.b.c": value}``; an empty mapping stays a leaf ``{}``."""
+    if isinstance(data, Mapping):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(flatten(value, f"{prefix}{key}."))
+        return out if data else {prefix[:-1]: {}}
+    return {prefix[:-1]: data}
 
 
 def merge_override(raw: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:

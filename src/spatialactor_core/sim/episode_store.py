@@ -29,7 +29,6 @@ the previous keyframe's, 0 for the first). Attributes: ``task``, ``variation``, 
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from dataclasses import asdict
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_write_text
 from .keyframes import Keyframe
 from .observation import RawFrame
 
@@ -56,11 +56,7 @@ FORMAT_VERSION = 1
 
 def atomic_write_json(path: Path, data: Any) -> None:
     """Write ``data`` as json to ``path`` via a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default))
-    os.replace(tmp, path)
+    atomic_write_text(Path(path), json.dumps(data, indent=2, default=_json_default))
 
 
 def _json_default(o: Any) -> Any:

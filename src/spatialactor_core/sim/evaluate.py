@@ -116,6 +116,15 @@ def summarize(records: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]
         }
     if tasks:
         out["mean"] = float(np.mean([out["tasks"][t]["mean"] for t in tasks]))
+        # suite success per seed (task-averaged), its spread over seeds, and the episode count
+        per_seed = {
+            s: float(np.mean([t["per_seed"][s] for t in out["tasks"].values() if s in t["per_seed"]]))
+            for s in seeds
+            if any(s in t["per_seed"] for t in out["tasks"].values())
+        }
+        out["per_seed"] = per_seed
+        out["std"] = float(np.std(list(per_seed.values())))
+        out["episodes"] = len(records)
     return out
 
 

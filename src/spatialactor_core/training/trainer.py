@@ -20,6 +20,7 @@ from torch import nn
 from ..catalog import Catalog, Resolved
 from ..checkpoint import load_policy_weights
 from ..config.base import config_hash
+from ..config.registry_file import flatten
 from ..errors import ConfigError, SpatialActorError
 from .augment import SE3Augmentation
 from .checkpoints import latest_checkpoint, load_training_state, save_training_state
@@ -161,7 +162,7 @@ def train(
         enabled=rank == 0,
     )  # fmt: skip
     if rank == 0:
-        tracker.log_params(_flat_params(cfg.model_dump(mode="json")))
+        tracker.log_params(flatten(cfg.model_dump(mode="json")))
         if ckpt is None:
             tracker.log_dict(cfg.model_dump(mode="json"), "config.json")
             tracker.log_dict(_plugin_versions(catalog), "plugins.json")
@@ -239,15 +240,6 @@ def _target_to(target: Any, dev: torch.device) -> Any:
     from dataclasses import fields, replace
 
     return replace(target, **{f.name: getattr(target, f.name).to(dev) for f in fields(target)})
-
-
-def _flat_params(data: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(data, dict):
-        out: dict[str, Any] = {}
-        for key, value in data.items():
-            out.update(_flat_params(value, f"{prefix}{key}."))
-        return out
-    return {prefix[:-1]: data}
 
 
 def _plugin_versions(catalog: Catalog) -> list[dict[str, str]]:

@@ -15,6 +15,7 @@ import torch
 from einops import rearrange
 from jaxtyping import Bool, Float
 from spatialactor_core.errors import ConfigError, WeightsError
+from spatialactor_core.pretrained import from_pretrained_strict
 from spatialactor_core.interfaces.semantic import SemanticEncoder
 from spatialactor_core.interfaces.specs import FeatureSpec
 from torch import Tensor, nn
@@ -31,7 +32,6 @@ __all__ = [
     "ClipTextTower",
     "ClipViTTower",
     "freeze_",
-    "load_hf_checkpoint",
     "make_clip_encoder",
     "make_text_tower",
     "text_config",
@@ -94,24 +94,6 @@ def _checkpoint_type(path: Path, owner: str) -> str:
         raise WeightsError(f"{owner}: cannot read {config_file}: {exc}") from None
 
 
-def load_hf_checkpoint(cls: type, path: Path, *, owner: str, expected: str) -> Any:
-    """``cls.from_pretrained(path, local_files_only=True)``, refusing incomplete or mismatched checkpoints.
-
-    Raises:
-        WeightsError: the load fails, or weights are missing or of another shape; names ``path`` and
-            ``expected`` (the architecture the caller wanted).
-    """
-    try:
-        model, info = cls.from_pretrained(path, local_files_only=True, output_loading_info=True)
-    except Exception as exc:  # noqa: BLE001 - transformers raises OSError, ValueError, RuntimeError, ...
-        detail = f"{type(exc).__name__}: {str(exc)[:300]}"
-        raise WeightsError(f"{owner}: cannot load {path} as {expected}: {detail}") from None
-    bad = {k: sorted(map(str, info.get(k) or ()))[:5] for k in ("missing_keys", "mismatched_keys")}
-    if any(bad.values()):
-        raise WeightsError(f"{owner}: {path} does not match {expected}: {bad}")
-    return model.eval()
-
-
 def _check_dims(config: Any, reference: Any, keys: Sequence[str], *, path: Path, owner: str, expected: str) -> None:
     got = {k: getattr(config, k, None) for k in keys}
     diff = {k: (got[k], getattr(reference, k)) for k in keys if got[k] != getattr(reference, k)}
@@ -125,10 +107,10 @@ def _load_clip_hf(path: Path, arch: ClipArch, *, vision: bool, owner: str) -> tu
     expected = f"CLIP {arch}"
     kind = _checkpoint_type(path, owner)
     if kind == "clip":
-        full = load_hf_checkpoint(CLIPModel, path, owner=owner, expected=expected)
+        full = from_pretrained_strict(CLIPModel, path, owner=owner, expected=expected)
         vis, txt = (full.vision_model if vision else None), full.text_model
     elif kind == "clip_text_model" and not vision:
-        vis, txt = None, load_hf_checkpoint(CLIPTextModel, path, owner=owner, expected=expected)
+        vis, txt = None, from_pretrained_strict(CLIPTextModel, path, owner=owner, expected=expected)
     else:
         want = "'clip'" if vision else "'clip' or 'clip_text_model'"
         raise WeightsError(f"{owner}: {path} holds a {kind!r} checkpoint, expected {want} ({expected})")

@@ -17,6 +17,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from jaxtyping import Float
 from spatialactor_core.errors import WeightsError
+from spatialactor_core.pretrained import from_pretrained_strict
 from spatialactor_core.interfaces.depth import DepthExpert
 from spatialactor_core.interfaces.specs import FeatureSpec
 from torch import Tensor, nn
@@ -136,15 +137,7 @@ def load_expert_checkpoint(
         raise WeightsError(f"{owner}: cannot read {config_file}: {exc}") from None
     if found not in CHECKPOINT_CLASSES or (model_type is not None and found != model_type):
         raise WeightsError(f"{owner}: {path} holds a {found!r} checkpoint, expected {want}")
-    try:
-        model, info = CHECKPOINT_CLASSES[found].from_pretrained(path, local_files_only=True, output_loading_info=True)
-    except Exception as exc:  # noqa: BLE001 - transformers raises OSError, ValueError, RuntimeError, ...
-        detail = f"{type(exc).__name__}: {str(exc)[:300]}"
-        raise WeightsError(f"{owner}: cannot load {path} as {found!r}: {detail}") from None
-    bad = {k: sorted(map(str, info.get(k) or ()))[:5] for k in ("missing_keys", "mismatched_keys")}
-    if any(bad.values()):
-        raise WeightsError(f"{owner}: {path} does not match its {found!r} config: {bad}")
-    return model.eval()
+    return from_pretrained_strict(CHECKPOINT_CLASSES[found], path, owner=owner, expected=f"its {found!r} config")
 
 
 def _backbone_fields(size: BackboneSize) -> dict[str, int]:

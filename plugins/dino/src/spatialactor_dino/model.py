@@ -14,8 +14,9 @@ import torch
 import torch.nn.functional as F
 from einops import rearrange
 from jaxtyping import Float
-from spatialactor_clip.model import ClipEncoder, freeze_, load_hf_checkpoint
+from spatialactor_clip.model import ClipEncoder, freeze_
 from spatialactor_core.errors import WeightsError
+from spatialactor_core.pretrained import from_pretrained_strict
 from spatialactor_core.interfaces.specs import FeatureSpec
 from torch import Tensor, nn
 from transformers import Dinov2Config, Dinov2Model
@@ -49,7 +50,7 @@ def load_dinov2(path: Path, variant: str, *, owner: str) -> Dinov2Model:
     found = json.loads((path / "config.json").read_text()).get("model_type")
     if found != "dinov2":
         raise WeightsError(f"{owner}: {path} holds a {found!r} checkpoint, expected 'dinov2' (DINOv2 {variant})")
-    model = load_hf_checkpoint(Dinov2Model, path, owner=owner, expected=f"DINOv2 {variant}")
+    model = from_pretrained_strict(Dinov2Model, path, owner=owner, expected=f"DINOv2 {variant}")
     size = DINO_VARIANTS[variant]
     want = {"hidden_size": size.hidden, "num_hidden_layers": size.blocks, "num_attention_heads": size.heads,
             "patch_size": size.patch}  # fmt: skip
