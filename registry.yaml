@@ -19,6 +19,13 @@ presets:
       sgm_gate: {mid_channels: 16}
       heatmap_se3: {grid_size: 24, mlp_hidden: 64}
     train: {batch_size: 8, lr_reference_batch: 8, lr: 1.0e-3, warmup_steps: 50}
+  # `tiny` with the frozen Depth-Anything-V2 expert pre-trained offline in simulation
+  # (`spatialactor pretrain-expert --suite core --variant tiny --out DIR/spatialactor-expert-tiny`,
+  # found through $SPATIALACTOR_WEIGHTS=DIR): a randomly initialised frozen expert gives SGM nothing.
+  tiny-sim-expert:
+    base: tiny
+    kinds:
+      depth_anything_v2: {variant: tiny, weights: {name: spatialactor-expert-tiny}}
 
 # Paper tables that `spatialactor reproduce TABLE --scale S` runs: every row is an entry above or
 # below, trained with the same data, steps and seeds (the scale's settings apply to every row).
@@ -33,16 +40,19 @@ tables:
       spatialactor-no-spt: [86.4, 73.9]
       spatialactor: [87.4, 76.4]
   noise:
+    # The paper does not say that training saw the noise, and its ablation table's heavy-noise
+    # column repeats this table's heavy row: one model per method, evaluated at every level.
     paper: tab:noise_results
+    rows: [rvt2-baseline, spatialactor]
+    eval_noise: [light, middle, heavy]
+    paper_numbers:
+      rvt2-baseline: [72.5, 68.4, 57.0]
+      spatialactor: [86.4, 85.3, 76.4]
+  noise_trained:
+    paper: "none (project variant of tab:noise_results: trained under the noise it is evaluated at)"
     rows: [rvt2-baseline-light, spatialactor-light, rvt2-baseline-middle, spatialactor-middle,
            rvt2-baseline-heavy, spatialactor-heavy]
-    paper_numbers:
-      rvt2-baseline-light: [72.5]
-      spatialactor-light: [86.4]
-      rvt2-baseline-middle: [68.4]
-      spatialactor-middle: [85.3]
-      rvt2-baseline-heavy: [57.0]
-      spatialactor-heavy: [76.4]
+    eval_noise: [light, middle, heavy]
   backbone:
     paper: tab:backbone
     rows: [spatialactor-dino, spatialactor]
@@ -60,6 +70,14 @@ tables:
       spatialactor: [75.4]
       spatialactor-demos-200: [80.0]
       spatialactor-demos-500: [81.3]
+  fewshot:
+    # Pre-train on six core tasks (the rows' `entry:` init runs, at the scale's data budget), then
+    # fine-tune on the two novel tasks with 10 demos each and evaluate on those.
+    paper: tab:few_shot_results
+    rows: [rvt2-baseline-fewshot, spatialactor-fewshot]
+    set: [data.suite=core]  # the rows and their pre-training runs
+    row_set: [data.demos_per_task=10, eval.suite=fewshot_novel]  # the fine-tuning runs only
+    paper_numbers: {rvt2-baseline-fewshot: [46.9], spatialactor-fewshot: [79.2]}
   depth_expert:
     paper: "none (project ablation: Depth-Anything-V2 vs ZoeDepth)"
     rows: [spatialactor, spatialactor-zoedepth]
@@ -71,11 +89,16 @@ scales:
     demos_per_variation: 1
     set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.checkpoint_every=5,
           eval.suite=smoke, eval.episodes=2, "eval.seeds=[0]"]
+  # cpu: what 2 CPU cores finish in about two hours for the ablation and noise tables together
+  # (4 configs x 3 seeds, split over two processes by benchmarks/cpu_tables.sh). Every row gets
+  # the same demos, steps and seeds; evaluation is on the tasks whose keyframes the oracle replays.
   cpu:
-    preset: tiny
+    preset: tiny-sim-expert
     demos_per_variation: 4
-    set: [data.suite=core, data.demos_per_task=16, train.steps=1500, train.checkpoint_every=250,
-          eval.suite=core, eval.episodes=10, "eval.seeds=[0, 1, 2]"]
+    seeds: [0, 1, 2]
+    heldout_per_variation: 1  # held-out demos of the eval suite for the keyframe errors
+    set: [data.suite=core, data.demos_per_task=16, train.steps=500, train.checkpoint_every=100,
+          eval.suite=replayable, eval.episodes=3, eval.max_keyframes=10]
   paper:
     preset: paper
     demos_per_variation: 25
@@ -146,32 +169,32 @@ configs:
 
   # Noise table: trained and evaluated under the same point-cloud noise level.
   rvt2-baseline-light:
-    paper: {table: tab:noise_results, row: "RVT-2, Light"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "RVT-2, Light"}
     base: rvt2-baseline
     train: {noise: light}
     eval: {noise: light}
   rvt2-baseline-middle:
-    paper: {table: tab:noise_results, row: "RVT-2, Middle"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "RVT-2, Middle"}
     base: rvt2-baseline
     train: {noise: middle}
     eval: {noise: middle}
   rvt2-baseline-heavy:
-    paper: {table: tab:noise_results, row: "RVT-2, Heavy"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "RVT-2, Heavy"}
     base: rvt2-baseline
     train: {noise: heavy}
     eval: {noise: heavy}
   spatialactor-light:
-    paper: {table: tab:noise_results, row: "SpatialActor, Light"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "SpatialActor, Light"}
     base: spatialactor
     train: {noise: light}
     eval: {noise: light}
   spatialactor-middle:
-    paper: {table: tab:noise_results, row: "SpatialActor, Middle"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "SpatialActor, Middle"}
     base: spatialactor
     train: {noise: middle}
     eval: {noise: middle}
   spatialactor-heavy:
-    paper: {table: tab:noise_results, row: "SpatialActor, Heavy"}
+    paper: {table: "tab:noise_results (project variant, trained under the noise)", row: "SpatialActor, Heavy"}
     base: spatialactor
     train: {noise: heavy}
     eval: {noise: heavy}
@@ -193,3 +216,30 @@ configs:
     paper: {table: tab:data_scaling, row: "500 (81.3)"}
     base: spatialactor
     data: {demos_per_task: 500}
+
+  # Few-shot (tab:few_shot_results): multi-task pre-training without the novel tasks, then
+  # fine-tuning from those weights on the novel tasks (suite `fewshot_novel`) with 10 demos each.
+  spatialactor-fewshot-pretrain:
+    paper: {table: tab:few_shot_results, row: "SpatialActor, multi-task pre-training"}
+    base: spatialactor
+    data:
+      tasks: [SA-PickColorCube-v1, SA-PushCubeToTarget-v1, SA-PullColorCube-v1, SA-LiftPegUpright-v1,
+              SA-PegInsertionSide-v1, SA-PlugCharger-v1]
+  rvt2-baseline-fewshot-pretrain:
+    paper: {table: tab:few_shot_results, row: "RVT-2, multi-task pre-training"}
+    base: rvt2-baseline
+    data:
+      tasks: [SA-PickColorCube-v1, SA-PushCubeToTarget-v1, SA-PullColorCube-v1, SA-LiftPegUpright-v1,
+              SA-PegInsertionSide-v1, SA-PlugCharger-v1]
+  spatialactor-fewshot:
+    paper: {table: tab:few_shot_results, row: "SpatialActor (79.2)"}
+    base: spatialactor
+    data: {tasks: [SA-StackColorCube-v1, SA-PlaceColorSphere-v1], demos_per_task: 10}
+    train: {init_from: "entry:spatialactor-fewshot-pretrain"}
+    eval: {suite: fewshot_novel}
+  rvt2-baseline-fewshot:
+    paper: {table: tab:few_shot_results, row: "RVT-2 (46.9)"}
+    base: rvt2-baseline
+    data: {tasks: [SA-StackColorCube-v1, SA-PlaceColorSphere-v1], demos_per_task: 10}
+    train: {init_from: "entry:rvt2-baseline-fewshot-pretrain"}
+    eval: {suite: fewshot_novel}

@@ -46,6 +46,9 @@ class Resolved:
     toggles: tuple[str, ...]
     preset: str
     sets: tuple[str, ...]
+    # the sets an `entry:NAME` in train.init_from is resolved with (None: ``sets``); a table's own
+    # sets (the few-shot data budget) apply to its rows but not to the runs they start from
+    init_sets: tuple[str, ...] | None = None
 
     @property
     def hash(self) -> str:
@@ -156,9 +159,13 @@ class Catalog:
         if preset not in self.registry_file.presets:
             raise RegistryError(f"unknown preset {preset!r}; presets: {', '.join(self.presets())}")
         spec = self.registry_file.presets[preset]
-        unknown = sorted(set(spec) - {"model", "kinds", "data", "train", "eval"})
+        unknown = sorted(set(spec) - {"base", "model", "kinds", "data", "train", "eval"})
         if unknown:
             raise ConfigError(f"{self.registry_file.path}: preset {preset!r}: unknown key(s) {', '.join(unknown)}")
+        if spec.get("base") is not None:  # a preset may refine another one
+            if spec["base"] == preset:
+                raise RegistryError(f"{self.registry_file.path}: preset {preset!r} names itself as its base")
+            raw = self._apply_preset(raw, spec["base"])
         out = dict(raw)
         pipeline = dict(out["pipeline"])
         for slot in SLOTS:

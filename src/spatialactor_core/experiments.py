@@ -11,7 +11,7 @@ import argparse
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,26 +19,46 @@ from .atomic import atomic_write_text
 from .catalog import Catalog, Resolved
 from .errors import ConfigError
 
-__all__ = ["RowResult", "evaluate_run", "reproduce_table", "run_ablation", "run_row"]
+OFFLINE_METRICS = ("trans_cm", "within_5cm", "rot_deg", "gripper_acc")
+
+__all__ = ["Job", "RowResult", "aggregate_rows", "evaluate_run", "parse_shard", "plan_jobs", "reproduce_table", "run_ablation", "run_row"]
 
 
 @dataclass(frozen=True)
 class RowResult:
-    """One trained config and its success rates per evaluation noise level."""
+    """One table row (a config, trained once per seed) and its success rates per noise level."""
 
     name: str
     hash: str
     toggles: tuple[str, ...]
     success: dict[str, tuple[float, float]]  # noise -> (mean, std over seeds)
     run_dir: str
+    per_seed: dict[str, dict[int, float]] = field(default_factory=dict)  # noise -> seed -> success
+    run_dirs: tuple[str, ...] = ()
+    episodes: dict[str, int] = field(default_factory=dict)  # noise -> episodes behind the mean
+    # noise -> held-out keyframe errors (``spatialactor_core.offline``): metric -> (mean, std over seeds)
+    offline: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
 
 
-def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int) -> Path:
-    """The demonstration set of ``suite`` under ``data_root``, generated (or completed) if needed."""
+@dataclass(frozen=True)
+class Job:
+    """One (row, seed) of a table: a resolved config that is trained once and evaluated."""
+
+    row: str
+    seed: int | None
+    resolved: Resolved
+
+
+HELDOUT_SEED0 = 20_000_000  # held-out demos: above the training seeds and the evaluation episodes' seeds
+
+
+def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int, *, heldout: bool = False) -> Path:
+    """The demonstration set of ``suite`` under ``data_root``, generated (or completed) if needed;
+    ``heldout`` gives a set from seeds no training demo or evaluation episode uses."""
     from .sim.demos import generate_demos
 
-    out = Path(data_root) / f"{suite}-pv{per_variation}"
-    generate_demos(suite, per_variation, out, workers=workers)
+    out = Path(data_root) / f"{suite}-pv{per_variation}{'-heldout' if heldout else ''}"
+    generate_demos(suite, per_variation, out, workers=workers, seed0=HELDOUT_SEED0 if heldout else 0)
     return out
 
 
@@ -68,27 +88,42 @@ def run_row(
     runs_dir: Path,
     noises: tuple[str, ...] | None = None,
     tracking_uri: str | None = None,
+    offline_data: Path | None = None,
 ) -> RowResult:
-    """Train (or re-use) one resolved config, then evaluate it at each noise level."""
+    """Train (or re-use) one resolved config, then evaluate it at each noise level: success rates
+    in simulation, and with ``offline_data`` also keyframe errors on those held-out demos."""
+    from .offline import offline_eval_run
     from .tracking import Tracker, default_tracking_uri
     from .training.trainer import train
 
     result = train(catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri)
     noises = noises or (resolved.config.eval.noise,)
     success: dict[str, tuple[float, float]] = {}
+    summaries: dict[str, dict[str, Any]] = {}
     for noise in noises:
-        summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
+        summaries[noise] = summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
         success[noise] = (summary["mean"], summary["std"])
+    offline: dict[str, dict[str, tuple[float, float]]] = {}
+    if offline_data is not None:
+        for noise in noises:
+            errors = offline_eval_run(result.checkpoint, result.run_dir, offline_data, noise, catalog)
+            offline[noise] = {k: (float(errors[k]), 0.0) for k in OFFLINE_METRICS}
     tracker = Tracker(
         experiment="spatialactor", run_name=result.run_dir.name,
         tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
     )  # fmt: skip
     tracker.log_metrics({f"eval/success_{n}": m for n, (m, _) in success.items()}, result.steps)
+    tracker.log_metrics({f"offline/{k}_{n}": v for n, d in offline.items() for k, (v, _) in d.items()}, result.steps)
     for noise in noises:
         table = result.run_dir / f"eval-{noise}" / "results.md"
         if table.is_file():
             tracker.log_artifact(table, f"eval-{noise}")
-    return RowResult(resolved.name, resolved.hash, resolved.toggles, success, str(result.run_dir))
+    return RowResult(
+        resolved.name, resolved.hash, resolved.toggles, success, str(result.run_dir),
+        per_seed={n: dict(summaries[n].get("per_seed", {})) for n in noises},
+        run_dirs=(str(result.run_dir),), episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
+        offline=offline,
+    )  # fmt: skip
 
 
 def _format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str, list[float]] | None = None) -> str:
@@ -101,6 +136,32 @@ def _format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str
         if paper:
             line += f" {' / '.join(str(v) for v in paper.get(r.name, [])) or '-'} |"
         lines.append(line)
+    return "\n".join(lines)
+
+
+def _task_mean_reference(resolved: Resolved, data_dir: Path, heldout_dir: Path) -> dict[str, Any]:
+    from .data.dataset import KeyframeDataset
+    from .offline import task_mean_errors
+
+    data = resolved.config.data
+    train_set = KeyframeDataset(data_dir, tasks=list(data.tasks) if data.tasks else None, demos_per_task=data.demos_per_task)
+    return task_mean_errors(train_set, KeyframeDataset(heldout_dir))
+
+
+def _format_offline(rows: list[RowResult], noises: tuple[str, ...]) -> str:
+    head = "| config | noise | translation (cm) | within 5 cm (%) | rotation (deg) | gripper (%) |"
+    lines = [head, "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        for n in noises:
+            if n not in r.offline:
+                continue
+            m = r.offline[n]
+            lines.append(
+                f"| {r.name} | {n} | {m['trans_cm'][0]:.1f} ± {m['trans_cm'][1]:.1f} "
+                f"| {100 * m['within_5cm'][0]:.1f} ± {100 * m['within_5cm'][1]:.1f} "
+                f"| {m['rot_deg'][0]:.1f} ± {m['rot_deg'][1]:.1f} "
+                f"| {100 * m['gripper_acc'][0]:.1f} ± {100 * m['gripper_acc'][1]:.1f} |"
+            )
     return "\n".join(lines)
 
 
@@ -120,6 +181,73 @@ def run_ablation(catalog: Catalog, base: Resolved, ablated: Resolved, args: argp
 # -- reproduce -----------------------------------------------------------------------------------
 
 
+def parse_shard(text: str | None) -> tuple[int, int]:
+    """``"I/N"`` -> ``(I, N)`` with ``0 <= I < N``; ``None`` -> ``(0, 1)`` (everything)."""
+    if text is None:
+        return 0, 1
+    try:
+        index, count = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ConfigError(f"--shard {text!r}: expected I/N, e.g. 0/2") from None
+    if count < 1 or not 0 <= index < count:
+        raise ConfigError(f"--shard {text!r}: need 0 <= I < N")
+    return index, count
+
+
+def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], dict[str, Any], dict[str, Any]]:
+    """Every (row, seed) job of ``table`` at ``scale``, seed-major (all rows of seed 0 come first).
+
+    A scale with ``seeds: [s, ...]`` trains every row once per seed (``train.seed=s``) and
+    evaluates that run on evaluation seed ``s``; the table reports mean and std over seeds. A
+    scale without ``seeds`` trains each row once and the spread is over the evaluation seeds. A
+    table's ``set`` applies after the scale's; its ``row_set`` (the few-shot data budget) applies
+    last and to the rows only: a row's ``train.init_from: entry:NAME`` run is resolved without it.
+    """
+    spec = catalog.registry_file.tables.get(table)
+    if spec is None:
+        raise ConfigError(f"unknown table {table!r}; tables: {', '.join(sorted(catalog.registry_file.tables))}")
+    scale_spec = catalog.registry_file.scales.get(scale)
+    if scale_spec is None:
+        raise ConfigError(f"unknown scale {scale!r}; scales: {', '.join(sorted(catalog.registry_file.scales))}")
+    sets = list(scale_spec.get("set", [])) + list(spec.get("set", []))  # the table's after the scale's
+    table_sets = list(spec.get("row_set", []))  # the rows only, not the runs they start from
+    preset = scale_spec.get("preset", "paper")
+    seeds: list[int | None] = list(scale_spec.get("seeds") or [None])
+    jobs = []
+    for seed in seeds:
+        seed_sets = [] if seed is None else [f"train.seed={seed}", f"eval.seeds=[{seed}]"]
+        for name in spec["rows"]:
+            resolved = catalog.resolve(name, preset=preset, sets=sets + seed_sets + table_sets)
+            jobs.append(Job(name, seed, replace(resolved, init_sets=tuple(sets + seed_sets))))
+    return jobs, spec, scale_spec
+
+
+def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises: tuple[str, ...]) -> list[RowResult]:
+    """One :class:`RowResult` per table row from its per-seed results (mean and std over seeds)."""
+    import numpy as np
+
+    out = []
+    for name in rows:
+        mine = [(job, r) for job, r in results if job.row == name]
+        if len(mine) == 1 and mine[0][0].seed is None:
+            out.append(mine[0][1])
+            continue
+        per_seed = {n: {job.seed: r.success[n][0] for job, r in mine} for n in noises}
+        success = {n: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for n, v in per_seed.items()}
+        first = mine[0][1]
+        offline: dict[str, dict[str, tuple[float, float]]] = {}
+        for n in noises:
+            if all(n in r.offline for _, r in mine):
+                values = {k: [r.offline[n][k][0] for _, r in mine] for k in OFFLINE_METRICS}
+                offline[n] = {k: (float(np.mean(v)), float(np.std(v))) for k, v in values.items()}
+        out.append(RowResult(
+            name, first.hash, first.toggles, success, first.run_dir, per_seed=per_seed,
+            run_dirs=tuple(r.run_dir for _, r in mine), episodes={n: sum(r.episodes.get(n, 0) for _, r in mine) for n in noises},
+            offline=offline,
+        ))  # fmt: skip
+    return out
+
+
 def reproduce_table(
     catalog: Catalog,
     table: str,
@@ -130,37 +258,60 @@ def reproduce_table(
     results_dir: Path,
     workers: int = 2,
     tracking_uri: str | None = None,
-) -> Path:
-    """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``."""
-    spec = catalog.registry_file.tables.get(table)
-    if spec is None:
-        raise ConfigError(f"unknown table {table!r}; tables: {', '.join(sorted(catalog.registry_file.tables))}")
-    scale_spec = catalog.registry_file.scales.get(scale)
-    if scale_spec is None:
-        raise ConfigError(f"unknown scale {scale!r}; scales: {', '.join(sorted(catalog.registry_file.scales))}")
-    sets = list(scale_spec.get("set", []))
-    preset = scale_spec.get("preset", "paper")
-    noises = tuple(spec.get("eval_noise", ["none"]))
-    resolved_rows = [catalog.resolve(name, preset=preset, sets=sets) for name in spec["rows"]]
-    suites = {r.config.data.suite for r in resolved_rows}
+    shard: tuple[int, int] = (0, 1),
+) -> Path | None:
+    """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
+
+    With ``shard=(i, n)`` only every n-th job from the i-th is run and no table is written: n
+    processes (or machines sharing ``runs_dir``) split the work, and a final call without a shard
+    re-uses their finished runs and evaluations and writes the table.
+    """
+    jobs, spec, scale_spec = plan_jobs(catalog, table, scale)
+    suites = {j.resolved.config.data.suite for j in jobs}
     if len(suites) != 1:
         raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
-    demos_needed = max(r.config.data.demos_per_task for r in resolved_rows)
+    demos_needed = max(j.resolved.config.data.demos_per_task for j in jobs)
     per_variation = int(scale_spec.get("demos_per_variation", max(1, math.ceil(demos_needed / 4))))
     data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers)
-    rows = [
-        run_row(catalog, r, data_dir=data_dir, runs_dir=runs_dir, noises=noises, tracking_uri=tracking_uri)
-        for r in resolved_rows
-    ]
+    offline_data = None
+    if scale_spec.get("heldout_per_variation"):
+        eval_suites = {j.resolved.config.eval.suite for j in jobs}
+        if len(eval_suites) != 1:
+            raise ConfigError(f"table {table!r}: rows evaluate on different suites {sorted(eval_suites)}")
+        offline_data = ensure_demos(eval_suites.pop(), int(scale_spec["heldout_per_variation"]), data_root, workers, heldout=True)
+    noises = tuple(spec.get("eval_noise", ["none"]))
+    index, count = shard
+    results = [
+        (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir, noises=noises,
+                      tracking_uri=tracking_uri, offline_data=offline_data))
+        for job in jobs[index::count]
+    ]  # fmt: skip
+    if count > 1:
+        return None
+    rows = aggregate_rows(list(spec["rows"]), results, noises)
     results_dir.mkdir(parents=True, exist_ok=True)
     command = f"spatialactor reproduce {table} --scale {scale}"
+    seeds = [j.seed for j in jobs if j.seed is not None]
+    spread = "std over training seeds" if seeds else "std over evaluation seeds"
     payload = {
         "table": table, "paper_table": spec.get("paper"), "scale": scale, "command": command,
-        "machine": _machine(), "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
+        "machine": _machine(), "spread": spread, "scale_settings": scale_spec,
+        "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
     }  # fmt: skip
-    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True))
+    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
     md = [f"# {table} ({spec.get('paper', '')}), scale `{scale}`", "", f"Command: `{command}`", "",
-          f"Machine: {_machine()}", "", _format_rows(rows, noises, spec.get("paper_numbers")), ""]  # fmt: skip
+          f"Machine: {_machine()}", "", f"Success rates in %, mean ± {spread}.", "",
+          _format_rows(rows, noises, spec.get("paper_numbers")), ""]  # fmt: skip
+    if offline_data is not None:
+        reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
+        payload["offline_reference"] = reference
+        atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
+        md += [f"Keyframe errors on the held-out demos `{offline_data.name}` (every keyframe predicted from its "
+               f"recorded observation, `spatialactor_core.offline`), mean ± {spread}: translation error in cm "
+               "(lower is better), share of keyframes within 5 cm, rotation error in degrees, gripper-state accuracy.",
+               "", _format_offline(rows, noises), "",
+               f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
+               f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
     _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})")
     return results_dir / f"{table}.md"
@@ -181,23 +332,30 @@ def _machine() -> str:
 
 
 def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str) -> None:
+    """Success per row and noise level; beside it the held-out translation error when measured."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
+    panels = [("success (%)", lambda r, n: r.success.get(n), 100.0)]
+    if all(r.offline for r in rows):
+        panels.append(("held-out keyframe translation error (cm)", lambda r, n: r.offline.get(n, {}).get("trans_cm"), 1.0))
     x = np.arange(len(rows))
     width = 0.8 / len(noises)
-    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(rows)), 3.2))
-    for i, noise in enumerate(noises):
-        ax.bar(x + i * width, [100 * r.success[noise][0] for r in rows], width,
-               yerr=[100 * r.success[noise][1] for r in rows], label=f"{noise} noise")  # fmt: skip
-    ax.set_xticks(x + width * (len(noises) - 1) / 2, [r.name for r in rows], rotation=20, ha="right", fontsize=7)
-    ax.set_ylabel("success (%)")
-    ax.set_ylim(0, 100)
-    ax.set_title(title)
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * max(4, 1.6 * len(rows)), 3.4), squeeze=False)
+    for ax, (label, value, factor) in zip(axes[0], panels, strict=True):
+        for i, noise in enumerate(noises):
+            vals = [value(r, noise) or (float("nan"), 0.0) for r in rows]
+            ax.bar(x + i * width, [factor * v[0] for v in vals], width, yerr=[factor * v[1] for v in vals],
+                   label=f"{noise} noise")  # fmt: skip
+        ax.set_xticks(x + width * (len(noises) - 1) / 2, [r.name for r in rows], rotation=20, ha="right", fontsize=7)
+        ax.set_ylabel(label, fontsize=8)
+        if factor == 100.0:
+            ax.set_ylim(0, 100)
+        ax.legend(fontsize=7)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -206,11 +364,15 @@ def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, ti
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .cli import catalog_from_args
 
+    shard = parse_shard(args.shard)
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
-        results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri,
+        results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
     )  # fmt: skip
-    print(path.read_text())
+    if path is None:
+        print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
+    else:
+        print(path.read_text())
     return 0
 
 
@@ -223,4 +385,6 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="Where the table is written.")
     p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")
     p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="Run only jobs I, I+N, ... (seed-major) and write no table; N processes split a table.")
     p.set_defaults(func=cmd_reproduce)

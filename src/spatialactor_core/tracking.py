@@ -6,10 +6,11 @@ given instead. Telemetry is switched off.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,25 @@ __all__ = ["Tracker", "default_tracking_uri"]
 def default_tracking_uri(runs_dir: Path) -> str:
     """``sqlite:///<runs_dir>/mlflow.db``."""
     return f"sqlite:///{(Path(runs_dir).resolve() / 'mlflow.db')}"
+
+
+@contextlib.contextmanager
+def _store_lock(tracking_uri: str) -> Iterator[None]:
+    """An exclusive file lock beside a local sqlite store while it is created or migrated, so that
+    processes sharing a runs directory (table shards, DDP launches) do not race on its schema."""
+    if not tracking_uri.startswith("sqlite:///"):
+        yield
+        return
+    import fcntl
+
+    db = Path(tracking_uri[len("sqlite:///") :])
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{db}.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 class Tracker:
@@ -44,12 +64,13 @@ class Tracker:
 
         self._mlflow = mlflow
         mlflow.set_tracking_uri(tracking_uri)
-        exp = mlflow.get_experiment_by_name(experiment)
-        exp_id = exp.experiment_id if exp else mlflow.create_experiment(experiment)
-        client = mlflow.MlflowClient()
-        if run_id is None:
-            run = client.create_run(exp_id, run_name=run_name, tags=dict(tags))
-            self.run_id = run.info.run_id
+        with _store_lock(tracking_uri):  # creating a sqlite store is not safe between processes
+            exp = mlflow.get_experiment_by_name(experiment)
+            exp_id = exp.experiment_id if exp else mlflow.create_experiment(experiment)
+            client = mlflow.MlflowClient()
+            if run_id is None:
+                run = client.create_run(exp_id, run_name=run_name, tags=dict(tags))
+                self.run_id = run.info.run_id
         self._client = client
 
     def log_params(self, params: Mapping[str, Any]) -> None:

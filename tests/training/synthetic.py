@@ -72,7 +72,8 @@ configs:
 """
 
 
-def toy_catalog(tmp_path: Path) -> Catalog:
+def toy_catalog(tmp_path: Path, extra: str = "") -> Catalog:
+    """The ``toy`` entry, plus ``extra`` entries (YAML at the indentation of ``configs``'s items)."""
     path = tmp_path / "registry.yaml"
-    path.write_text(textwrap.dedent(REGISTRY))
+    path.write_text(textwrap.dedent(REGISTRY) + textwrap.indent(textwrap.dedent(extra), "  "))
     return Catalog.discover(autoload=False, plugins=[("testing", TESTING_PLUGIN)], registry_path=path)

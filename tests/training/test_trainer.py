@@ -92,3 +92,56 @@ def test_missing_and_empty_dataset(tmp_path, uri):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DatasetError, match="has no keyframes"):
         train(cat, cat.resolve("toy"), data_dir=tmp_path / "empty", runs_dir=tmp_path / "runs", tracking_uri=uri)
+
+
+FINETUNE = """
+toy-ft:
+  paper: {table: none, row: fine-tune}
+  base: toy
+  train: {init_from: "entry:toy", steps: 1, lr: 1.0e-12}
+toy-loop-a:
+  paper: {table: none, row: cycle}
+  base: toy
+  train: {init_from: "entry:toy-loop-b"}
+toy-loop-b:
+  paper: {table: none, row: cycle}
+  base: toy
+  train: {init_from: "entry:toy-loop-a"}
+toy-wide:
+  paper: {table: none, row: other architecture}
+  base: toy
+  override:
+    model: {width: 64}
+"""
+
+
+def test_init_from_entry_trains_it_first_and_starts_from_its_weights(tmp_path, data, uri):
+    cat = toy_catalog(tmp_path, FINETUNE)
+    runs = tmp_path / "runs"
+    ft = train(cat, cat.resolve("toy-ft"), data_dir=data, runs_dir=runs, progress=False, tracking_uri=uri)
+    upstream = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=runs, progress=False, tracking_uri=uri)
+    assert upstream.reused and upstream.steps == 6  # trained by the fine-tune call, re-used here
+    before, after = load_file(str(upstream.checkpoint / "model.safetensors")), load_file(str(ft.checkpoint / "model.safetensors"))
+    fresh = cat.build(cat.resolve("toy").config)
+    params = [n for n, _ in fresh.named_parameters() if n in before]  # BatchNorm statistics move with any forward
+    assert len(params) > 10
+    moved = [n for n in params if not torch.allclose(before[n], after[n], atol=1e-6)]
+    assert not moved  # one step at lr 1e-12 from the upstream's weights stays at them
+    scratch = fresh.state_dict()
+    assert any(not torch.allclose(scratch[n], before[n]) for n in params)
+
+
+def test_init_from_a_path_another_architecture_and_a_cycle_are_refused(tmp_path, data, uri):
+    cat = toy_catalog(tmp_path, FINETUNE)
+    runs = tmp_path / "runs"
+    with pytest.raises(ConfigError, match="init_from cycle: toy-loop-a -> toy-loop-b -> toy-loop-a"):
+        train(cat, cat.resolve("toy-loop-a"), data_dir=data, runs_dir=runs, progress=False, tracking_uri=uri)
+    missing = tmp_path / "nowhere"
+    with pytest.raises(WeightsError, match="nowhere"):
+        train(cat, cat.resolve("toy", sets=[f"train.init_from={missing}"]), data_dir=data, runs_dir=runs,
+              progress=False, tracking_uri=uri)  # fmt: skip
+    wide = train(cat, cat.resolve("toy-wide"), data_dir=data, runs_dir=runs, progress=False, tracking_uri=uri)
+    with pytest.raises(WeightsError, match="another architecture"):
+        train(cat, cat.resolve("toy", sets=[f"train.init_from={wide.run_dir}"]), data_dir=data, runs_dir=runs,
+              progress=False, tracking_uri=uri)  # fmt: skip
+    assert not list(runs.glob("toy-loop-*")) and len(list(runs.glob("toy-*"))) == 1  # nothing half-written

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt
+from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt, SerializerFunctionWrapHandler, model_serializer
 
 from .base import FrozenModel, PipelineConfig
 
@@ -37,6 +37,21 @@ class TrainConfig(FrozenModel):
     seed: int = Field(0, description="Seed for init, sampling and augmentation.")
     checkpoint_every: PositiveInt = Field(500, description="Steps between checkpoints.")
     amp: bool = Field(True, description="Mixed precision on a GPU (ignored on the CPU).")
+    init_from: str | None = Field(
+        None,
+        description="Fine-tune: start from these policy weights (fresh optimizer and schedule). A checkpoint, "
+        "a run directory, or `entry:NAME`: the run of registry entry NAME at the same preset and budget, "
+        "trained first when it does not exist yet.",
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_unset_init(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # `init_from` is left out while unset, so configs without it keep the hash (and run
+        # directory) they had before the field existed.
+        data = handler(self)
+        if data.get("init_from") is None:
+            data.pop("init_from", None)
+        return data
 
 
 class EvalConfig(FrozenModel):

@@ -91,7 +91,7 @@ class DemoEnv:
         env = RecordEpisode(
             log,
             output_dir=str(scratch),
-            trajectory_name=f"scratch-{os.getpid()}",
+            trajectory_name=f"scratch-{task_id}-{os.getpid()}",  # one open file per task and process
             save_video=False,
             save_on_reset=False,
             record_reward=False,

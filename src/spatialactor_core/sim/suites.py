@@ -17,6 +17,11 @@ SUITES: dict[str, list[str]] = {
     ],
     "smoke": ["SA-PickColorCube-v1"],
 }
+# The core tasks whose demo keyframes replay successfully through the keyframe executor (the
+# oracle's open-loop replay of PegInsertionSide and PlugCharger scores 0 %, docs/tasks.md).
+SUITES["replayable"] = [t for t in SUITES["core"] if t not in ("SA-PegInsertionSide-v1", "SA-PlugCharger-v1")]
+# The few-shot table's novel tasks (pick-and-place compositions); its pre-training uses the other six.
+SUITES["fewshot_novel"] = ["SA-StackColorCube-v1", "SA-PlaceColorSphere-v1"]
 
 
 def suite_task_ids(suite: str) -> list[str]:

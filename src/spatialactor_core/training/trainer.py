@@ -88,6 +88,7 @@ def train(
     device: str | None = None,
     progress: bool = True,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    _init_chain: tuple[str, ...] = (),
 ) -> TrainResult:
     """Train the resolved experiment on the demonstrations in ``data_dir``.
 
@@ -125,11 +126,19 @@ def train(
             raise ConfigError(f"{run_dir}: an unfinished run exists at step {state['step']}; pass --resume to continue it")
         start_step = state["step"]
 
+    init = None
+    if ckpt is None and tcfg.init_from is not None:
+        init = _init_checkpoint(
+            catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, tracking_uri=tracking_uri, device=device,
+            progress=progress, chain=(*_init_chain, resolved.name),
+        )  # fmt: skip
     dataset = KeyframeDataset(
         data_dir, tasks=list(cfg.data.tasks) if cfg.data.tasks else None, demos_per_task=cfg.data.demos_per_task
     )
     torch.manual_seed(tcfg.seed)
     policy = catalog.build(cfg).to(dev)
+    if init is not None:  # fine-tuning: the weights of another run, then a fresh optimizer and schedule
+        load_policy_weights(policy, init)
     params = [p for p in policy.parameters() if p.requires_grad]
     from timm.optim import Lamb
     from timm.scheduler import CosineLRScheduler
@@ -234,6 +243,25 @@ def train(
     if rank == 0:
         tracker.finish()
     return TrainResult(run_dir, final, tcfg.steps, losses, tracker.run_id)
+
+
+def _init_checkpoint(
+    catalog: Catalog, resolved: Resolved, *, data_dir: Path, runs_dir: Path, chain: tuple[str, ...], **kwargs: Any
+) -> Path:
+    """The checkpoint ``train.init_from`` names; for ``entry:NAME``, NAME's run at the same preset
+    and sets (``resolved.init_sets``), trained first if it is missing or unfinished."""
+    from ..policy_io import find_checkpoint
+
+    ref = resolved.config.train.init_from
+    assert ref is not None
+    if not ref.startswith("entry:"):
+        return find_checkpoint(ref)  # WeightsError naming the path when it is neither
+    name = ref.removeprefix("entry:")
+    if name in chain:
+        raise ConfigError(f"{resolved.name}: train.init_from cycle: {' -> '.join((*chain, name))}")
+    sets = resolved.sets if resolved.init_sets is None else resolved.init_sets
+    upstream = catalog.resolve(name, preset=resolved.preset, sets=sets)
+    return train(catalog, upstream, data_dir=data_dir, runs_dir=runs_dir, resume=True, _init_chain=chain, **kwargs).checkpoint
 
 
 def _target_to(target: Any, dev: torch.device) -> Any:

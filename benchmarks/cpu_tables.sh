@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The cpu-scale ablation and noise tables (benchmarks/results/{ablation,noise}.{json,md,png}), end
+# to end on a 2-core machine: the offline depth expert, the demos, then the table jobs split over
+# two single-threaded processes, then `spatialactor reproduce TABLE --scale cpu`, which re-uses the
+# finished runs and evaluations and writes the tables. Every step resumes: re-run after a kill.
+#
+#   bash benchmarks/cpu_tables.sh            # DATA=data RUNS=runs WEIGHTS=weights by default
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SA=.venv/bin/spatialactor
+DATA=${DATA:-data}
+RUNS=${RUNS:-runs}
+WEIGHTS=${WEIGHTS:-weights}
+LOGS=${LOGS:-$RUNS/logs}
+export SPATIALACTOR_WEIGHTS=$WEIGHTS
+# one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
+mkdir -p "$LOGS"
+
+if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
+  $SA pretrain-expert --suite core --out "$WEIGHTS/spatialactor-expert-tiny" --variant tiny --steps 5000 \
+    --scenes 100 --arm-poses 2 --views front,left_shoulder,right_shoulder,wrist --size 128 --pose-jitter 0.04 \
+    --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
+fi
+# training demos, and the held-out demos of the keyframe errors (generated here, before the shards
+# start, so that two processes never write one demo set)
+$SA demos --suite core --per-variation 4 --out "$DATA/core-pv4" --workers 2
+$SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2
+
+for table in ablation noise; do
+  pids=()
+  for shard in 0 1; do
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --shard "$shard/2" \
+      >"$LOGS/$table-shard$shard.log" 2>&1 &
+    pids+=($!)
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+done
+for table in ablation noise; do
+  $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS"
+done

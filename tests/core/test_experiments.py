@@ -1,0 +1,163 @@
+"""Table planning for `spatialactor reproduce`: seeds, shards, aggregation, and preset inheritance."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from spatialactor_core import Catalog, ConfigError, RegistryError
+from spatialactor_core.experiments import RowResult, aggregate_rows, parse_shard, plan_jobs
+
+REGISTRY = """
+schema: 1
+presets:
+  small:
+    model: {width: 48, heads: 4}
+    kinds:
+      depth_anything_v2: {variant: tiny}
+  small-trained:
+    base: small
+    kinds:
+      depth_anything_v2: {weights: {name: my-expert}}
+tables:
+  t:
+    paper: tab:t
+    rows: [base-row, no-sgm]
+    eval_noise: [none, heavy]
+  ft:
+    rows: [tuned]
+    set: [data.demos_per_task=30]
+    row_set: [data.demos_per_task=5, eval.episodes=2]
+scales:
+  seeded:
+    preset: small-trained
+    seeds: [3, 4, 5]
+    set: [train.steps=7]
+  unseeded:
+    preset: small
+    set: ["eval.seeds=[0, 1]"]
+configs:
+  base-row:
+    paper: {table: t, row: r}
+    pipeline:
+      semantic: {kind: clip, arch: tiny}
+      geometry: {kind: depth_resnet}
+      depth_expert: {kind: depth_anything_v2, variant: vitb}
+      fusion: {kind: sgm_gate}
+      posenc: {kind: rotary3d}
+      head: {kind: heatmap_se3}
+  no-sgm:
+    paper: {table: t, row: r2}
+    base: base-row
+    ablate: [sgm]
+  tuned:
+    paper: {table: ft, row: r}
+    base: base-row
+    train: {init_from: "entry:base-row"}
+"""
+
+
+@pytest.fixture
+def table_catalog(catalog: Catalog, tmp_path: Path) -> Catalog:
+    path = tmp_path / "registry.yaml"
+    path.write_text(textwrap.dedent(REGISTRY))
+    return Catalog(catalog.pm, catalog.report, registry_path=path)
+
+
+def test_seeded_scale_plans_one_run_per_row_and_seed_seed_major(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "t", "seeded")
+    assert [(j.row, j.seed) for j in jobs] == [
+        ("base-row", 3), ("no-sgm", 3), ("base-row", 4), ("no-sgm", 4), ("base-row", 5), ("no-sgm", 5),
+    ]  # fmt: skip
+    for job in jobs:
+        cfg = job.resolved.config
+        assert (cfg.train.seed, cfg.eval.seeds, cfg.train.steps) == (job.seed, (job.seed,), 7)
+    assert len({j.resolved.hash for j in jobs}) == len(jobs)  # every seed is its own run directory
+
+
+def test_preset_base_applies_first_and_only_to_the_slots_of_its_kind(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "t", "seeded")
+    full, ablated = jobs[0].resolved.config.pipeline, jobs[1].resolved.config.pipeline
+    assert full.model.width == 48  # from the base preset
+    assert full.depth_expert.variant == "tiny" and full.depth_expert.weights.name == "my-expert"
+    assert ablated.depth_expert is None  # the sgm toggle removed the slot; the preset adds nothing
+
+
+def test_preset_naming_itself_is_an_error(catalog, tmp_path):
+    path = tmp_path / "registry.yaml"
+    path.write_text(textwrap.dedent(REGISTRY).replace("base: small\n", "base: small-trained\n"))
+    cat = Catalog(catalog.pm, catalog.report, registry_path=path)
+    with pytest.raises(RegistryError, match="small-trained"):
+        cat.resolve("base-row", preset="small-trained")
+
+
+def test_unseeded_scale_trains_each_row_once(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "t", "unseeded")
+    assert [(j.row, j.seed) for j in jobs] == [("base-row", None), ("no-sgm", None)]
+    assert jobs[0].resolved.config.eval.seeds == (0, 1)
+
+
+def test_unknown_table_and_scale_are_named(table_catalog):
+    with pytest.raises(ConfigError, match="unknown table 'nope'.*t"):
+        plan_jobs(table_catalog, "nope", "seeded")
+    with pytest.raises(ConfigError, match="unknown scale 'huge'.*seeded"):
+        plan_jobs(table_catalog, "t", "huge")
+
+
+def test_shard_parsing():
+    assert parse_shard(None) == (0, 1)
+    assert parse_shard("1/3") == (1, 3)
+    for bad in ("3/3", "x/2", "1", "0/0", "-1/2"):
+        with pytest.raises(ConfigError, match="--shard"):
+            parse_shard(bad)
+
+
+def test_rows_aggregate_mean_and_std_over_training_seeds(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "t", "seeded")
+    rates = {("base-row", 3): 0.5, ("base-row", 4): 0.3, ("base-row", 5): 0.1,
+             ("no-sgm", 3): 0.0, ("no-sgm", 4): 0.0, ("no-sgm", 5): 0.2}  # fmt: skip
+    results = [
+        (j, RowResult(j.row, j.resolved.hash, j.resolved.toggles, {n: (rates[j.row, j.seed], 0.0) for n in ("none", "heavy")},
+                      f"runs/{j.row}-{j.seed}", episodes={"none": 6, "heavy": 6}))
+        for j in jobs
+    ]  # fmt: skip
+    rows = aggregate_rows(["base-row", "no-sgm"], results, ("none", "heavy"))
+    assert [r.name for r in rows] == ["base-row", "no-sgm"]
+    mean, std = rows[0].success["none"]
+    assert mean == pytest.approx(0.3) and std == pytest.approx((0.08 / 3) ** 0.5)
+    assert rows[0].per_seed["heavy"] == {3: 0.5, 4: 0.3, 5: 0.1}
+    assert rows[1].run_dirs == ("runs/no-sgm-3", "runs/no-sgm-4", "runs/no-sgm-5")
+    assert rows[1].episodes == {"none": 18, "heavy": 18} and rows[1].toggles == ("sgm",)
+
+
+_OPEN_STORE = """
+import sys
+from spatialactor_core.tracking import Tracker
+print(Tracker(experiment="spatialactor", run_name=sys.argv[2], tracking_uri=sys.argv[1], tags={}).run_id)
+"""
+
+
+def test_processes_sharing_a_new_sqlite_store_do_not_race(tmp_path):
+    """Table shards start at the same time on one runs directory; the store is created once."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    procs = [
+        subprocess.Popen([sys.executable, "-c", _OPEN_STORE, uri, name], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for name in ("a", "b")
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    assert len({out.strip() for out, _ in outs}) == 2
+
+
+def test_table_sets_apply_to_rows_and_row_sets_not_to_their_init_runs(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "ft", "seeded")
+    assert [(j.row, j.seed) for j in jobs] == [("tuned", 3), ("tuned", 4), ("tuned", 5)]
+    cfg = jobs[0].resolved.config
+    assert (cfg.data.demos_per_task, cfg.eval.episodes, cfg.train.steps) == (5, 2, 7)
+    assert cfg.train.init_from == "entry:base-row"
+    init = table_catalog.resolve("base-row", preset=jobs[0].resolved.preset, sets=jobs[0].resolved.init_sets)
+    assert (init.config.data.demos_per_task, init.config.train.seed, init.config.eval.episodes) == (30, 3, 25)

@@ -1,0 +1,54 @@
+"""`spatialactor reproduce` on the real simulator: a table split over two shards, then written from
+their runs and evaluations, with per-seed success rates and held-out keyframe errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from spatialactor_core.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.sim
+def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
+    registry = yaml.safe_load((ROOT / "registry.yaml").read_text())
+    registry["tables"]["e2e"] = {"paper": "tab:ablation", "rows": ["rvt2-baseline"], "eval_noise": ["none", "heavy"],
+                                 "paper_numbers": {"rvt2-baseline": [81.4, 57.0]}}  # fmt: skip
+    registry["scales"]["e2e"] = {
+        "preset": "tiny", "demos_per_variation": 1, "seeds": [0, 1], "heldout_per_variation": 1,
+        "set": ["data.suite=smoke", "data.demos_per_task=2", "train.steps=2", "train.checkpoint_every=1",
+                "eval.suite=smoke", "eval.episodes=1", "eval.max_keyframes=2"],
+    }  # fmt: skip
+    path = tmp_path / "registry.yaml"
+    path.write_text(yaml.safe_dump(registry, sort_keys=False))
+    common = ["--registry", str(path), "reproduce", "e2e", "--scale", "e2e", "--data-root", str(tmp_path / "data"),
+              "--runs", str(tmp_path / "runs"), "--results", str(tmp_path / "results"), "--workers", "1"]  # fmt: skip
+
+    assert main([*common, "--shard", "1/2"]) == 0  # the seed-1 run only
+    assert "shard 1/2 of e2e done" in capsys.readouterr().out
+    runs = sorted(p.name for p in (tmp_path / "runs").glob("rvt2-baseline-*"))
+    assert len(runs) == 1 and not (tmp_path / "results").exists()
+    assert main([*common, "--shard", "0/2"]) == 0
+    runs = sorted((tmp_path / "runs").glob("rvt2-baseline-*"))
+    assert len(runs) == 2
+    stamps = {p: p.stat().st_mtime_ns for r in runs for p in (r / "eval-none" / "results.json", r / "eval-heavy" / "results.json")}
+
+    capsys.readouterr()
+    assert main(common) == 0
+    out = capsys.readouterr().out
+    assert "| rvt2-baseline |" in out and "81.4 / 57.0" in out and "translation (cm)" in out
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # evaluations re-used, not re-run
+    table = json.loads((tmp_path / "results" / "e2e.json").read_text())
+    (row,) = table["rows"]
+    assert table["spread"] == "std over training seeds" and len(row["run_dirs"]) == 2
+    assert sorted(row["per_seed"]["none"]) == ["0", "1"] and row["episodes"] == {"none": 2, "heavy": 2}
+    assert set(row["offline"]) == {"none", "heavy"} and row["offline"]["none"]["trans_cm"][0] > 0
+    assert table["offline_reference"]["trans_cm"] > 0
+    assert (tmp_path / "results" / "e2e.png").stat().st_size > 0
+    for r in runs:
+        assert json.loads((r / "offline-heavy.json").read_text())["keyframes"] >= 8
