@@ -39,6 +39,14 @@ tables:
       spatialactor-decouple-only: [85.1, 68.7]
       spatialactor-no-spt: [86.4, 73.9]
       spatialactor: [87.4, 76.4]
+    claims:
+      - {text: "Decoupling beats the entangled baseline (81.4 -> 85.1)", better: spatialactor-decouple-only, than: rvt2-baseline, noise: none}
+      - {text: "Decoupling beats the entangled baseline (57.0 -> 68.7)", better: spatialactor-decouple-only, than: rvt2-baseline, noise: heavy}
+      - {text: "SGM helps, most under heavy noise (68.7 -> 73.9)", better: spatialactor-no-spt, than: spatialactor-decouple-only, noise: heavy}
+      - {text: "SGM helps without noise (85.1 -> 86.4)", better: spatialactor-no-spt, than: spatialactor-decouple-only, noise: none}
+      - {text: "SPT helps (86.4 -> 87.4)", better: spatialactor, than: spatialactor-no-spt, noise: none}
+      - {text: "SPT helps under heavy noise (73.9 -> 76.4)", better: spatialactor, than: spatialactor-no-spt, noise: heavy}
+      - {text: "SpatialActor beats RVT-2 (81.4 -> 87.4)", better: spatialactor, than: rvt2-baseline, noise: none}
   noise:
     # The paper does not say that training saw the noise, and its ablation table's heavy-noise
     # column repeats this table's heavy row: one model per method, evaluated at every level.
@@ -48,6 +56,10 @@ tables:
     paper_numbers:
       rvt2-baseline: [72.5, 68.4, 57.0]
       spatialactor: [86.4, 85.3, 76.4]
+    claims:
+      - {text: "SpatialActor beats RVT-2 under light noise (+13.9)", better: spatialactor, than: rvt2-baseline, noise: light}
+      - {text: "SpatialActor beats RVT-2 under middle noise (+16.9)", better: spatialactor, than: rvt2-baseline, noise: middle}
+      - {text: "SpatialActor beats RVT-2 under heavy noise (+19.4)", better: spatialactor, than: rvt2-baseline, noise: heavy}
   noise_trained:
     paper: "none (project variant of tab:noise_results: trained under the noise it is evaluated at)"
     rows: [rvt2-baseline-light, spatialactor-light, rvt2-baseline-middle, spatialactor-middle,

@@ -21,7 +21,10 @@ from .errors import ConfigError
 
 OFFLINE_METRICS = ("trans_cm", "within_5cm", "rot_deg", "gripper_acc")
 
-__all__ = ["Job", "RowResult", "aggregate_rows", "evaluate_run", "parse_shard", "plan_jobs", "reproduce_table", "run_ablation", "run_row"]
+__all__ = [
+    "Job", "RowResult", "aggregate_rows", "evaluate_run", "judge_claim", "parse_shard", "plan_jobs", "reproduce_table",
+    "run_ablation", "run_row",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -136,6 +139,47 @@ def _format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str
         if paper:
             line += f" {' / '.join(str(v) for v in paper.get(r.name, [])) or '-'} |"
         lines.append(line)
+    return "\n".join(lines)
+
+
+def judge_claim(claim: dict[str, Any], rows: list[RowResult]) -> dict[str, Any]:
+    """A paper claim ``{text, better, than, noise}`` checked against the measured rows.
+
+    Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
+    seeds' combined spread (sqrt(std_a^2 + std_b^2)), is contradicted when it loses by more, and
+    is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
+    errors, when measured, are judged the same way (lower is better) as supporting evidence.
+    """
+    by_name = {r.name: r for r in rows}
+    missing = [n for n in (claim["better"], claim["than"]) if n not in by_name]
+    if missing:
+        raise ConfigError(f"claim {claim.get('text')!r} names row(s) {', '.join(missing)} that the table does not have")
+    a, b, noise = by_name[claim["better"]], by_name[claim["than"]], claim.get("noise", "none")
+
+    def verdict(diff: float, spread: float) -> str:
+        if diff > spread:
+            return "reproduces"
+        if diff < -spread:
+            return "contradicted"
+        return "inconclusive"
+
+    (ma, sa), (mb, sb) = a.success[noise], b.success[noise]
+    out: dict[str, Any] = {**claim, "success": [ma, mb]}
+    out["verdict"] = "untested (both 0 %)" if ma == mb == 0 else verdict(ma - mb, math.hypot(sa, sb))
+    if noise in a.offline and noise in b.offline:
+        (ta, tsa), (tb, tsb) = a.offline[noise]["trans_cm"], b.offline[noise]["trans_cm"]
+        out["trans_cm"] = [ta, tb]
+        out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
+    return out
+
+
+def _format_claims(judged: list[dict[str, Any]]) -> str:
+    lines = ["| paper's claim | noise | success (%), ours | verdict | held-out translation error (cm) | verdict |",
+             "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for c in judged:
+        success = " vs ".join(f"{100 * v:.1f}" for v in c["success"])
+        trans = " vs ".join(f"{v:.1f}" for v in c["trans_cm"]) if "trans_cm" in c else "-"
+        lines.append(f"| {c['text']} | {c.get('noise', 'none')} | {success} | {c['verdict']} | {trans} | {c.get('offline_verdict', '-')} |")
     return "\n".join(lines)
 
 
@@ -312,6 +356,15 @@ def reproduce_table(
                "", _format_offline(rows, noises), "",
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
+    if spec.get("claims"):
+        judged = [judge_claim(c, rows) for c in spec["claims"]]
+        payload["claims"] = judged
+        atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
+        md += ["## The paper's claims at this scale", "",
+               "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
+               "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
+               "both rows 0 %. The translation-error verdict asks the same of the held-out keyframe errors "
+               "(lower is better).", "", _format_claims(judged), ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
     _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})")
     return results_dir / f"{table}.md"

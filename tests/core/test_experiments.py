@@ -161,3 +161,32 @@ def test_table_sets_apply_to_rows_and_row_sets_not_to_their_init_runs(table_cata
     assert cfg.train.init_from == "entry:base-row"
     init = table_catalog.resolve("base-row", preset=jobs[0].resolved.preset, sets=jobs[0].resolved.init_sets)
     assert (init.config.data.demos_per_task, init.config.train.seed, init.config.eval.episodes) == (30, 3, 25)
+
+
+def _row(name: str, success: tuple[float, float], trans: tuple[float, float] | None = None) -> RowResult:
+    offline = {"heavy": {"trans_cm": trans}} if trans else {}
+    return RowResult(name, "h", (), {"heavy": success}, "runs/x", offline=offline)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "verdict"),
+    [((0.6, 0.05), (0.4, 0.05), "reproduces"), ((0.3, 0.1), (0.4, 0.1), "inconclusive"),
+     ((0.1, 0.02), (0.4, 0.02), "contradicted"), ((0.0, 0.0), (0.0, 0.0), "untested (both 0 %)")],
+)  # fmt: skip
+def test_claims_are_judged_against_the_seed_spread(a, b, verdict):
+    from spatialactor_core.experiments import judge_claim
+
+    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "heavy"}
+    judged = judge_claim(claim, [_row("a", a, (10.0, 1.0)), _row("b", b, (20.0, 1.0))])
+    assert judged["verdict"] == verdict
+    assert judged["offline_verdict"] == "reproduces" and judged["trans_cm"] == [10.0, 20.0]
+
+
+def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp_path):
+    for claim, message in [("{text: x, better: nope, than: no-sgm}", "better='nope' is not a row"),
+                           ("{text: x, better: base-row, than: no-sgm, noise: light}", "noise='light' is not evaluated"),
+                           ("{text: x, better: base-row}", "needs text, better and than")]:  # fmt: skip
+        path = tmp_path / "registry.yaml"
+        path.write_text(textwrap.dedent(REGISTRY).replace("    eval_noise: [none, heavy]\n", f"    eval_noise: [none, heavy]\n    claims: [{claim}]\n"))
+        with pytest.raises(ConfigError, match=message):
+            Catalog(catalog.pm, catalog.report, registry_path=path).registry_file

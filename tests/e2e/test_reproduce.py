@@ -36,13 +36,14 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     assert main([*common, "--shard", "0/2"]) == 0
     runs = sorted((tmp_path / "runs").glob("rvt2-baseline-*"))
     assert len(runs) == 2
-    stamps = {p: p.stat().st_mtime_ns for r in runs for p in (r / "eval-none" / "results.json", r / "eval-heavy" / "results.json")}
+    # episode records (with their timings): re-running an episode would change them
+    records = {p: json.loads(p.read_text()) for r in runs for p in (r / "eval-none" / "results.json", r / "eval-heavy" / "results.json")}
 
     capsys.readouterr()
     assert main(common) == 0
     out = capsys.readouterr().out
     assert "| rvt2-baseline |" in out and "81.4 / 57.0" in out and "translation (cm)" in out
-    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps  # evaluations re-used, not re-run
+    assert {p: json.loads(p.read_text()) for p in records} == records  # evaluations re-used, not re-run
     table = json.loads((tmp_path / "results" / "e2e.json").read_text())
     (row,) = table["rows"]
     assert table["spread"] == "std over training seeds" and len(row["run_dirs"]) == 2

@@ -100,9 +100,20 @@ class RegistryFile:
             raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown_top)}")
         tables = dict(data.get("tables") or {})
         for table, spec in tables.items():
-            for row in (spec or {}).get("rows", []):
+            rows = (spec or {}).get("rows", [])
+            for row in rows:
                 if row not in entries:
                     raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
+            noises = (spec or {}).get("eval_noise", ["none"])
+            for i, claim in enumerate((spec or {}).get("claims", [])):
+                where = f"{path}: table {table!r}: claims[{i}]"
+                if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
+                    raise ConfigError(f"{where}: needs text, better and than (and noise, default none)")
+                for key in ("better", "than"):
+                    if claim[key] not in rows:
+                        raise ConfigError(f"{where}: {key}={claim[key]!r} is not a row of the table ({', '.join(rows)})")
+                if claim.get("noise", "none") not in noises:
+                    raise ConfigError(f"{where}: noise={claim.get('noise', 'none')!r} is not evaluated (eval_noise: {noises})")
         return cls(path, entries, dict(data.get("presets") or {}), tables, dict(data.get("scales") or {}))
 
     def entry(self, name: str) -> RegistryEntry:
