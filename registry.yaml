@@ -109,6 +109,7 @@ scales:
     demos_per_variation: 4
     seeds: [0, 1, 2]
     heldout_per_variation: 1  # held-out demos of the eval suite for the keyframe errors
+    script: benchmarks/cpu_tables.sh  # runs this scale's ablation and noise tables on 2 cores
     set: [data.suite=core, data.demos_per_task=16, train.steps=500, train.checkpoint_every=100,
           eval.suite=replayable, eval.episodes=3, eval.max_keyframes=10]
   paper:

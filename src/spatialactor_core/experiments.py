@@ -142,13 +142,15 @@ def _format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str
     return "\n".join(lines)
 
 
-def judge_claim(claim: dict[str, Any], rows: list[RowResult]) -> dict[str, Any]:
+def judge_claim(claim: dict[str, Any], rows: list[RowResult], reference_cm: float | None = None) -> dict[str, Any]:
     """A paper claim ``{text, better, than, noise}`` checked against the measured rows.
 
     Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
     seeds' combined spread (sqrt(std_a^2 + std_b^2)), is contradicted when it loses by more, and
     is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
-    errors, when measured, are judged the same way (lower is better) as supporting evidence.
+    errors, when measured, are judged the same way (lower is better) as supporting evidence, and
+    are untested when neither row beats ``reference_cm`` (the task-mean predictor's error): models
+    that have not learned to localise say nothing about the paper's claim.
     """
     by_name = {r.name: r for r in rows}
     missing = [n for n in (claim["better"], claim["than"]) if n not in by_name]
@@ -169,7 +171,10 @@ def judge_claim(claim: dict[str, Any], rows: list[RowResult]) -> dict[str, Any]:
     if noise in a.offline and noise in b.offline:
         (ta, tsa), (tb, tsb) = a.offline[noise]["trans_cm"], b.offline[noise]["trans_cm"]
         out["trans_cm"] = [ta, tb]
-        out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
+        if reference_cm is not None and min(ta, tb) >= reference_cm:
+            out["offline_verdict"] = "untested (both worse than the task-mean reference)"
+        else:
+            out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
     return out
 
 
@@ -343,7 +348,10 @@ def reproduce_table(
         "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
     }  # fmt: skip
     atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
-    md = [f"# {table} ({spec.get('paper', '')}), scale `{scale}`", "", f"Command: `{command}`", "",
+    shown = f"`{command}`"
+    if scale_spec.get("script"):
+        shown = f"`bash {scale_spec['script']}` (its shards, then `{command}`)"
+    md = [f"# {table} ({spec.get('paper', '')}), scale `{scale}`", "", f"Command: {shown}", "",
           f"Machine: {_machine()}", "", f"Success rates in %, mean ± {spread}.", "",
           _format_rows(rows, noises, spec.get("paper_numbers")), ""]  # fmt: skip
     if offline_data is not None:
@@ -357,16 +365,19 @@ def reproduce_table(
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
     if spec.get("claims"):
-        judged = [judge_claim(c, rows) for c in spec["claims"]]
+        reference_cm = payload.get("offline_reference", {}).get("trans_cm")
+        judged = [judge_claim(c, rows, reference_cm) for c in spec["claims"]]
         payload["claims"] = judged
         atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
                "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
                "both rows 0 %. The translation-error verdict asks the same of the held-out keyframe errors "
-               "(lower is better).", "", _format_claims(judged), ""]  # fmt: skip
+               "(lower is better), and is untested when neither row beats the task-mean reference.", "",
+               _format_claims(judged), ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
-    _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})")
+    reference = payload.get("offline_reference", {}).get("trans_cm")
+    _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference)
     return results_dir / f"{table}.md"
 
 
@@ -384,8 +395,9 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores"
 
 
-def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str) -> None:
-    """Success per row and noise level; beside it the held-out translation error when measured."""
+def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str, reference_cm: float | None = None) -> None:
+    """Success per row and noise level; beside it the held-out translation error when measured,
+    with the task-mean reference as a dashed line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -407,6 +419,8 @@ def _plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, ti
         ax.set_ylabel(label, fontsize=8)
         if factor == 100.0:
             ax.set_ylim(0, 100)
+        elif reference_cm is not None:
+            ax.axhline(reference_cm, color="k", linestyle="--", linewidth=1, label="task-mean reference")
         ax.legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()

@@ -190,3 +190,12 @@ def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp
         path.write_text(textwrap.dedent(REGISTRY).replace("    eval_noise: [none, heavy]\n", f"    eval_noise: [none, heavy]\n    claims: [{claim}]\n"))
         with pytest.raises(ConfigError, match=message):
             Catalog(catalog.pm, catalog.report, registry_path=path).registry_file
+
+
+def test_keyframe_errors_say_nothing_when_neither_row_beats_the_reference():
+    from spatialactor_core.experiments import judge_claim
+
+    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "heavy"}
+    rows = [_row("a", (0.0, 0.0), (20.0, 0.1)), _row("b", (0.0, 0.0), (25.0, 0.1))]
+    assert judge_claim(claim, rows, reference_cm=30.0)["offline_verdict"] == "reproduces"
+    assert judge_claim(claim, rows, reference_cm=12.0)["offline_verdict"].startswith("untested")
