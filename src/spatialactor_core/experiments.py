@@ -347,7 +347,6 @@ def reproduce_table(
         "machine": _machine(), "spread": spread, "scale_settings": scale_spec,
         "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
     }  # fmt: skip
-    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
     shown = f"`{command}`"
     if scale_spec.get("script"):
         shown = f"`bash {scale_spec['script']}` (its shards, then `{command}`)"
@@ -357,7 +356,6 @@ def reproduce_table(
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference
-        atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
         md += [f"Keyframe errors on the held-out demos `{offline_data.name}` (every keyframe predicted from its "
                f"recorded observation, `spatialactor_core.offline`), mean ± {spread}: translation error in cm "
                "(lower is better), share of keyframes within 5 cm, rotation error in degrees, gripper-state accuracy.",
@@ -365,19 +363,18 @@ def reproduce_table(
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
     if spec.get("claims"):
-        reference_cm = payload.get("offline_reference", {}).get("trans_cm")
-        judged = [judge_claim(c, rows, reference_cm) for c in spec["claims"]]
+        judged = [judge_claim(c, rows, payload.get("offline_reference", {}).get("trans_cm")) for c in spec["claims"]]
         payload["claims"] = judged
-        atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
                "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
                "both rows 0 %. The translation-error verdict asks the same of the held-out keyframe errors "
                "(lower is better), and is untested when neither row beats the task-mean reference.", "",
                _format_claims(judged), ""]  # fmt: skip
+    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
-    reference = payload.get("offline_reference", {}).get("trans_cm")
-    _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference)
+    reference_cm = payload.get("offline_reference", {}).get("trans_cm")
+    _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference_cm)
     return results_dir / f"{table}.md"
 
 

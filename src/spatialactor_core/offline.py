@@ -88,13 +88,10 @@ def task_mean_errors(train: Any, heldout: Any) -> dict[str, Any]:
     """The reference a learned policy has to beat: predict, for every held-out keyframe, the mean
     target position of its task's training keyframes (it knows the task, not the scene). Returns
     the suite's mean translation error (cm) and share within 5 cm, per task and averaged."""
-    import h5py
-
     def targets(dataset: Any) -> dict[str, list[np.ndarray]]:
         out: dict[str, list[np.ndarray]] = {}
-        for path, k, meta in dataset._items:
-            with h5py.File(path, "r") as f:
-                out.setdefault(str(meta["task"]), []).append(np.asarray(f["target_xyz"][k], dtype=np.float64))
+        for task, xyz in dataset.target_positions():
+            out.setdefault(task, []).append(xyz)
         return out
 
     train_xyz, held_xyz = targets(train), targets(heldout)

@@ -105,7 +105,8 @@ def test_task_mean_reference(tmp_path):
     assert result["trans_cm"] == pytest.approx(expected, rel=1e-6) and result["tasks"]["SA-Synthetic-v1"]["keyframes"] == 6
 
     class Other:
-        _items = [(p, k, {**m, "task": "SA-Other-v1"}) for p, k, m in train_set._items]
+        def target_positions(self):
+            return [("SA-Other-v1", xyz) for _, xyz in train_set.target_positions()]
 
     with pytest.raises(ValueError, match="no training keyframes of SA-Other-v1"):
         task_mean_errors(train_set, Other())

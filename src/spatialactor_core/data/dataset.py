@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import Dataset
@@ -78,6 +79,16 @@ class KeyframeDataset(Dataset):
     @property
     def episode_ids(self) -> list[str]:
         return sorted({m["episode_id"] for _, _, m in self._items})
+
+    def target_positions(self) -> list[tuple[str, np.ndarray]]:
+        """``(task, target_xyz)`` of every keyframe, read without the images."""
+        import h5py
+
+        out = []
+        for path, k, meta in self._items:
+            with h5py.File(path, "r") as f:
+                out.append((str(meta["task"]), np.asarray(f["target_xyz"][k], dtype=np.float64)))
+        return out
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         import h5py
