@@ -153,7 +153,7 @@ class Catalog:
         """Preset names: ``paper`` (the entries as written) plus those of the registry file."""
         return sorted({"paper", *self.registry_file.presets})
 
-    def _apply_preset(self, raw: dict[str, Any], preset: str) -> dict[str, Any]:
+    def _apply_preset(self, raw: dict[str, Any], preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
         if preset == "paper" and preset not in self.registry_file.presets:
             return raw
         if preset not in self.registry_file.presets:
@@ -162,10 +162,11 @@ class Catalog:
         unknown = sorted(set(spec) - {"base", "model", "kinds", "data", "train", "eval"})
         if unknown:
             raise ConfigError(f"{self.registry_file.path}: preset {preset!r}: unknown key(s) {', '.join(unknown)}")
-        if spec.get("base") is not None:  # a preset may refine another one
-            if spec["base"] == preset:
-                raise RegistryError(f"{self.registry_file.path}: preset {preset!r} names itself as its base")
-            raw = self._apply_preset(raw, spec["base"])
+        if spec.get("base") is not None:  # a preset may refine another one, applied first
+            chain = (*chain, preset)
+            if spec["base"] in chain:
+                raise RegistryError(f"{self.registry_file.path}: preset base cycle: {' -> '.join((*chain, spec['base']))}")
+            raw = self._apply_preset(raw, spec["base"], chain)
         out = dict(raw)
         pipeline = dict(out["pipeline"])
         for slot in SLOTS:

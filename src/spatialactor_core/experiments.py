@@ -192,9 +192,7 @@ def _task_mean_reference(resolved: Resolved, data_dir: Path, heldout_dir: Path) 
     from .data.dataset import KeyframeDataset
     from .offline import task_mean_errors
 
-    data = resolved.config.data
-    train_set = KeyframeDataset(data_dir, tasks=list(data.tasks) if data.tasks else None, demos_per_task=data.demos_per_task)
-    return task_mean_errors(train_set, KeyframeDataset(heldout_dir))
+    return task_mean_errors(KeyframeDataset.for_data(data_dir, resolved.config.data), KeyframeDataset(heldout_dir))
 
 
 def _format_offline(rows: list[RowResult], noises: tuple[str, ...]) -> str:
@@ -362,8 +360,9 @@ def reproduce_table(
                "", _format_offline(rows, noises), "",
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
+    reference_cm = payload.get("offline_reference", {}).get("trans_cm")
     if spec.get("claims"):
-        judged = [judge_claim(c, rows, payload.get("offline_reference", {}).get("trans_cm")) for c in spec["claims"]]
+        judged = [judge_claim(c, rows, reference_cm) for c in spec["claims"]]
         payload["claims"] = judged
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
@@ -373,7 +372,6 @@ def reproduce_table(
                _format_claims(judged), ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
-    reference_cm = payload.get("offline_reference", {}).get("trans_cm")
     _plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference_cm)
     return results_dir / f"{table}.md"
 

@@ -91,7 +91,15 @@ def test_preset_naming_itself_is_an_error(catalog, tmp_path):
     path = tmp_path / "registry.yaml"
     path.write_text(textwrap.dedent(REGISTRY).replace("base: small\n", "base: small-trained\n"))
     cat = Catalog(catalog.pm, catalog.report, registry_path=path)
-    with pytest.raises(RegistryError, match="small-trained"):
+    with pytest.raises(RegistryError, match="preset base cycle: small-trained -> small-trained"):
+        cat.resolve("base-row", preset="small-trained")
+
+
+def test_preset_base_cycle_is_spelled_out(catalog, tmp_path):
+    path = tmp_path / "registry.yaml"
+    path.write_text(textwrap.dedent(REGISTRY).replace("  small:\n", "  small:\n    base: small-trained\n"))
+    cat = Catalog(catalog.pm, catalog.report, registry_path=path)
+    with pytest.raises(RegistryError, match="preset base cycle: small-trained -> small -> small-trained"):
         cat.resolve("base-row", preset="small-trained")
 
 

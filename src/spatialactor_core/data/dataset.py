@@ -80,6 +80,11 @@ class KeyframeDataset(Dataset):
     def episode_ids(self) -> list[str]:
         return sorted({m["episode_id"] for _, _, m in self._items})
 
+    @classmethod
+    def for_data(cls, root: str | Path, data: Any) -> KeyframeDataset:
+        """The keyframes a :class:`~spatialactor_core.config.experiment.DataConfig` selects from ``root``."""
+        return cls(root, tasks=list(data.tasks) if data.tasks else None, demos_per_task=data.demos_per_task)
+
     def target_positions(self) -> list[tuple[str, np.ndarray]]:
         """``(task, target_xyz)`` of every keyframe, read without the images."""
         import h5py

@@ -132,9 +132,7 @@ def train(
             catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, tracking_uri=tracking_uri, device=device,
             progress=progress, chain=(*_init_chain, resolved.name),
         )  # fmt: skip
-    dataset = KeyframeDataset(
-        data_dir, tasks=list(cfg.data.tasks) if cfg.data.tasks else None, demos_per_task=cfg.data.demos_per_task
-    )
+    dataset = KeyframeDataset.for_data(data_dir, cfg.data)
     torch.manual_seed(tcfg.seed)
     policy = catalog.build(cfg).to(dev)
     if init is not None:  # fine-tuning: the weights of another run, then a fresh optimizer and schedule
