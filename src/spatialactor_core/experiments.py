@@ -148,9 +148,9 @@ def judge_claim(claim: dict[str, Any], rows: list[RowResult], reference_cm: floa
     Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
     seeds' combined spread (sqrt(std_a^2 + std_b^2)), is contradicted when it loses by more, and
     is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
-    errors, when measured, are judged the same way (lower is better) as supporting evidence, and
-    are untested when neither row beats ``reference_cm`` (the task-mean predictor's error): models
-    that have not learned to localise say nothing about the paper's claim.
+    errors, when measured, are judged the same way (lower is better) as supporting evidence. When
+    neither row beats ``reference_cm`` (the task-mean predictor's error) both verdicts are
+    untested: models that have not learned to localise say nothing about the paper's claim.
     """
     by_name = {r.name: r for r in rows}
     missing = [n for n in (claim["better"], claim["than"]) if n not in by_name]
@@ -172,7 +172,9 @@ def judge_claim(claim: dict[str, Any], rows: list[RowResult], reference_cm: floa
         (ta, tsa), (tb, tsb) = a.offline[noise]["trans_cm"], b.offline[noise]["trans_cm"]
         out["trans_cm"] = [ta, tb]
         if reference_cm is not None and min(ta, tb) >= reference_cm:
+            # neither model localises better than knowing the task: no verdict on either measure
             out["offline_verdict"] = "untested (both worse than the task-mean reference)"
+            out["verdict"] = "untested (held-out error worse than the task-mean reference)"
         else:
             out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
     return out
@@ -427,6 +429,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from .cli import catalog_from_args
 
     shard = parse_shard(args.shard)
+    if shard[1] > 1 and "OMP_NUM_THREADS" not in os.environ:
+        # N shards side by side each taking every core run about 10x slower per step than one
+        torch_threads = max(1, (os.cpu_count() or 1) // shard[1])
+        import torch
+
+        torch.set_num_threads(torch_threads)
+        print(f"shard {shard[0]}/{shard[1]}: {torch_threads} torch thread(s) (set OMP_NUM_THREADS to choose)")
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,7 @@ import torch
 
 from .errors import WeightsError
 from .interfaces.types import Action, Observation
+from .workspace import format_bounds, on_faces
 
 __all__ = ["LearnedPolicy", "camera_rig_of", "find_checkpoint", "load_policy"]
 
@@ -48,6 +50,9 @@ class LearnedPolicy:
         self.policy = policy.to(device).eval()
         self.device = torch.device(device)
         self.views = len(policy.config.model.views)
+        self.bounds = policy.config.model.workspace_bounds
+        self.on_faces = 0
+        """Predicted points so far that lie on a face of the workspace box (evaluation reports them)."""
 
     def reset(self, task: str, instruction: str) -> None:
         """Nothing to reset: the policy is a function of the current observation."""
@@ -56,6 +61,15 @@ class LearnedPolicy:
         if obs.num_views != self.views:
             raise ValueError(f"policy expects {self.views} views, observation has {obs.num_views}")
         action = self.policy.predict(obs.to(self.device))
+        faces = on_faces(action.xyz.cpu().numpy(), self.bounds)
+        if faces.any():
+            if not self.on_faces:
+                warnings.warn(
+                    f"predicted point {action.xyz[faces][0].tolist()} lies on a face of model.workspace_bounds="
+                    f"{format_bounds(self.bounds)}: the target may lie outside the box the policy searches",
+                    stacklevel=2,
+                )
+            self.on_faces += int(faces.sum())
         return replace(
             action,
             xyz=action.xyz.cpu(),

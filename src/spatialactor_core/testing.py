@@ -24,6 +24,7 @@ from .geometry import pixel_grid
 from .hookspecs import hookimpl
 from .interfaces import ActionTarget, DepthExpert, FeatureSpec, Observation, SemanticEncoder
 from .registry import ComponentRegistry
+from .workspace import DEFAULT_WORKSPACE_BOUNDS
 
 __all__ = [
     "TESTING_PLUGIN",
@@ -60,21 +61,25 @@ def tiny_batch(
 ) -> tuple[Observation, ActionTarget]:
     """A geometrically consistent toy batch and its target.
 
-    Each scene is a checkered table (``|x| < 0.4``, ``|y| < 0.5``, ``z = 0``) with a red ball on it,
-    ray-cast exactly from ``V`` cameras on a circle around the workspace that look at its centre.
+    Each scene is a checkered table (``|x - cx| < 0.4``, ``|y| < 0.5``, ``z = 0``) with a red ball on
+    it, ray-cast exactly from ``V`` cameras on a circle around the workspace that look at its centre.
+    Like real observations it is in the robot-base frame: the table is centred on the default
+    workspace (``cx = 0.615``, :data:`~spatialactor_core.workspace.DEFAULT_WORKSPACE_BOUNDS`).
     Pixels that hit nothing, and 3 % dropped at random, have depth 0. The target is the top of the
     ball, with random rotation bins and flags. ``proprio_dim`` defaults to ``ModelConfig``'s.
     """
     W = H if W is None else W
     proprio_dim = ModelConfig.model_fields["proprio_dim"].default if proprio_dim is None else proprio_dim
     g = torch.Generator().manual_seed(seed)
+    lo, hi = DEFAULT_WORKSPACE_BOUNDS
+    table = torch.tensor([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])  # table centre, robot-base frame
     radius = 0.06 + 0.04 * torch.rand(B, generator=g)  # (B,)
     centre = torch.stack(
         [(torch.rand(B, generator=g) - 0.5) * 0.5, (torch.rand(B, generator=g) - 0.5) * 0.6, radius], dim=-1
-    )  # (B, 3)
+    ) + table  # (B, 3)
     azimuth = torch.arange(V) / V * 2 * math.pi + 0.3 * torch.rand(B, V, generator=g)  # (B, V)
-    eye = torch.stack([0.8 * azimuth.cos(), 0.8 * azimuth.sin(), 0.8 + 0.2 * torch.rand(B, V, generator=g)], -1)
-    cam_to_world = look_at(eye, torch.tensor([0.0, 0.0, 0.0]).expand_as(eye))  # (B, V, 4, 4)
+    eye = torch.stack([0.8 * azimuth.cos(), 0.8 * azimuth.sin(), 0.8 + 0.2 * torch.rand(B, V, generator=g)], -1) + table
+    cam_to_world = look_at(eye, table.expand_as(eye))  # (B, V, 4, 4)
     f = 0.9 * W
     intrinsics = torch.tensor([[f, 0.0, W / 2], [0.0, f, H / 2], [0.0, 0.0, 1.0]]).expand(B, V, 3, 3)
 
@@ -83,7 +88,7 @@ def tiny_batch(
     origin = cam_to_world[..., None, None, :3, 3]  # (B, V, 1, 1, 3)
     t_plane = -origin[..., 2] / dirs[..., 2].clamp(max=-1e-6)  # (B, V, H, W)
     hit = origin + t_plane[..., None] * dirs
-    on_table = (hit[..., 0].abs() < 0.4) & (hit[..., 1].abs() < 0.5) & (dirs[..., 2] < 0)
+    on_table = ((hit[..., 0] - table[0]).abs() < 0.4) & (hit[..., 1].abs() < 0.5) & (dirs[..., 2] < 0)
     t_plane = torch.where(on_table, t_plane, torch.full_like(t_plane, math.inf))
     oc = origin - centre[:, None, None, None]  # (B, V, 1, 1, 3)
     a, b_ = (dirs**2).sum(-1), 2 * (dirs * oc).sum(-1)
@@ -97,7 +102,7 @@ def tiny_batch(
     depth = torch.where(torch.isfinite(depth) & ~dropped, depth, torch.zeros_like(depth))
 
     point = origin + depth[..., None] * dirs  # (B, V, H, W, 3)
-    checker = ((point[..., 0] / 0.1).floor() + (point[..., 1] / 0.1).floor()).remainder(2)
+    checker = (((point[..., 0] - table[0]) / 0.1).floor() + (point[..., 1] / 0.1).floor()).remainder(2)
     table_rgb = torch.stack([0.4 + 0.3 * checker, 0.4 + 0.3 * checker, 0.35 + 0.3 * checker], dim=-1)
     ball_rgb = torch.tensor([0.9, 0.1, 0.1]) * (0.5 + 0.5 * torch.rand(depth.shape, generator=g))[..., None]
     rgb = torch.where(ball[..., None], ball_rgb, table_rgb) * (depth > 0)[..., None]
@@ -117,6 +122,21 @@ def tiny_batch(
         ignore_collision=torch.randint(0, 2, (B,), generator=g),
     )
     return obs, target
+
+
+def perfect_heatmap(
+    obs: Observation, xyz: Float[Tensor, "B 3"], sigma: float = 1.5
+) -> Float[Tensor, "B V H W"]:
+    """Heatmap logits of a perfect prediction: a Gaussian (``sigma`` pixels) at the projection of
+    ``xyz`` in every view, as the head's loss targets them."""
+    from .geometry import project_points
+
+    b, v = obs.batch_size, obs.num_views
+    h, w = obs.image_size
+    uv, _, _ = project_points(xyz[:, None, None].expand(b, v, 1, 3).to(obs.cam_to_world), obs.intrinsics, obs.cam_to_world)
+    centres = pixel_grid(h, w, dtype=uv.dtype)[..., :2]  # (H, W, 2)
+    d2 = ((centres - uv[:, :, 0, None, None]) ** 2).sum(-1)  # (B, V, H, W)
+    return -d2 / (2 * sigma**2)
 
 
 def tiny_observation(B: int = 2, V: int = 3, H: int = 32, W: int | None = None, seed: int = 0) -> Observation:

@@ -207,3 +207,12 @@ def test_keyframe_errors_say_nothing_when_neither_row_beats_the_reference():
     rows = [_row("a", (0.0, 0.0), (20.0, 0.1)), _row("b", (0.0, 0.0), (25.0, 0.1))]
     assert judge_claim(claim, rows, reference_cm=30.0)["offline_verdict"] == "reproduces"
     assert judge_claim(claim, rows, reference_cm=12.0)["offline_verdict"].startswith("untested")
+
+
+def test_success_claims_wait_until_a_row_beats_the_task_mean_reference():
+    from spatialactor_core.experiments import judge_claim
+
+    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "none"}
+    rows = [_row("a", (0.6, 0.05), (20.0, 0.1)), _row("b", (0.4, 0.05), (25.0, 0.1))]
+    assert judge_claim(claim, rows, reference_cm=30.0)["verdict"] == "reproduces"
+    assert judge_claim(claim, rows, reference_cm=12.0)["verdict"].startswith("untested (held-out error")

@@ -22,7 +22,7 @@ TASK = "SA-Synthetic-v1"
 
 
 def write_dataset(root: Path, *, episodes: int = 3, keyframes: int = 2, views: int = 3, size: int = 32,
-                  nan_target: bool = False) -> Path:  # fmt: skip
+                  nan_target: bool = False, nan_proprio: bool = False) -> Path:  # fmt: skip
     """Episodes of ``keyframes`` ray-cast toy scenes each (see ``spatialactor_core.testing.tiny_batch``)."""
     for e in range(episodes):
         obs, target = tiny_batch(B=keyframes, V=views, H=size, seed=100 + e, proprio_dim=17)
@@ -34,7 +34,7 @@ def write_dataset(root: Path, *, episodes: int = 3, keyframes: int = 2, views: i
                 depth_mm=(obs.depth[k, :, 0] * 1000).round().to(torch.int16).numpy(),
                 intrinsics=obs.intrinsics[k].numpy().astype(np.float32),
                 cam_to_base=obs.cam_to_world[k].numpy().astype(np.float32),
-                proprio=obs.proprio[k].numpy().astype(np.float32),
+                proprio=obs.proprio[k].numpy().astype(np.float32) * (np.nan if nan_proprio else 1.0),
             )
             for k in range(keyframes)
         ]

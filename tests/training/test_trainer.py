@@ -13,6 +13,7 @@ from spatialactor_core import ConfigError, WeightsError
 from spatialactor_core.data.dataset import DatasetError
 from spatialactor_core.training.checkpoints import latest_checkpoint
 from spatialactor_core.training.trainer import TrainingError, train
+from spatialactor_core.workspace import WorkspaceError
 
 from .synthetic import toy_catalog, write_dataset
 
@@ -79,10 +80,29 @@ def test_config_hash_mismatch_and_corrupt_checkpoint(tmp_path, data, uri):
 
 
 def test_nan_loss_stops_with_a_clear_error(tmp_path, uri):
-    bad = write_dataset(tmp_path / "bad", episodes=1, nan_target=True)
+    bad = write_dataset(tmp_path / "bad", episodes=1, nan_proprio=True)
     cat = toy_catalog(tmp_path)
     with pytest.raises(TrainingError, match="non-finite loss at step 0"):
         train(cat, cat.resolve("toy"), data_dir=bad, runs_dir=tmp_path / "runs", progress=False, tracking_uri=uri)
+
+
+def test_non_finite_targets_are_refused_before_training(tmp_path, uri):
+    bad = write_dataset(tmp_path / "bad", episodes=1, nan_target=True)
+    cat = toy_catalog(tmp_path)
+    with pytest.raises(WorkspaceError, match="SA-Synthetic-v1: 2 of 2 keyframe targets are not finite"):
+        train(cat, cat.resolve("toy"), data_dir=bad, runs_dir=tmp_path / "runs", progress=False, tracking_uri=uri)
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("toy-*/checkpoints"))
+
+
+def test_targets_outside_the_workspace_are_refused_naming_task_count_range_and_box(tmp_path, uri):
+    data = write_dataset(tmp_path / "d", episodes=2)
+    cat = toy_catalog(tmp_path)
+    box = "model.workspace_bounds=[[-0.4,-0.5,-0.05],[0.4,0.5,0.6]]"  # the table frame, not the base frame
+    with pytest.raises(WorkspaceError) as err:
+        train(cat, cat.resolve("toy", sets=[box]), data_dir=data, runs_dir=tmp_path / "runs", progress=False,
+              tracking_uri=uri)  # fmt: skip
+    msg = str(err.value)
+    assert box in msg and "SA-Synthetic-v1: 4 of 4 keyframe targets lie outside" in msg and "x 0." in msg
 
 
 def test_missing_and_empty_dataset(tmp_path, uri):

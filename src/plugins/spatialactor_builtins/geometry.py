@@ -121,15 +121,18 @@ class EntangledEncoder(GeometryEncoder):
     def feature_specs(self) -> Mapping[str, FeatureSpec]:
         return self._specs
 
+    def normalised_points(self, xyz: Float[Tensor, "N 3 H W"], depth: Float[Tensor, "N 1 H W"]) -> Float[Tensor, "N 3 H W"]:
+        """Points mapped to ``[-1, 1]`` inside the workspace box (beyond it outside); 0 where depth is invalid."""
+        valid = (depth > 0).to(xyz.dtype)  # (N, 1, H, W)
+        return (2 * (xyz - self.lo) / (self.hi - self.lo) - 1) * valid
+
     def forward(
         self,
         depth: Float[Tensor, "N 1 H W"],
         xyz: Float[Tensor, "N 3 H W"],
         rgb: Float[Tensor, "N 3 H W"],
     ) -> dict[str, Float[Tensor, "N C h w"]]:
-        valid = (depth > 0).to(xyz.dtype)  # (N, 1, H, W)
-        points = (2 * (xyz - self.lo) / (self.hi - self.lo) - 1) * valid  # (N, 3, H, W)
-        x = torch.cat([2 * rgb - 1, depth / self.max_depth, points], dim=1)  # (N, 7, H, W)
+        x = torch.cat([2 * rgb - 1, depth / self.max_depth, self.normalised_points(xyz, depth)], dim=1)  # (N, 7, H, W)
         return dict(zip(self._specs, self.backbone(x), strict=True))
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from einops import rearrange, repeat
@@ -156,16 +158,24 @@ class HeatmapSE3Head(ActionHead):
     def score(
         self, logp: Float[Tensor, "B V H W"], pts: Float[Tensor, "B N 3"], obs: Observation
     ) -> Float[Tensor, "B N"]:
-        """Sum over views of the log-probability at each point's projection (the view's min outside)."""
+        """Mean log-probability at each point's projection over the views that see it.
+
+        A view that does not see a point (behind the camera or outside the image) says nothing
+        about it: a penalty would let a view that cannot see the target (the wrist camera once the
+        object is grasped) push the lift towards the points it does see, and a neutral value would
+        favour points that few views see. Points seen by fewer than ``min(2, V)`` views cannot be
+        triangulated and score ``-inf``.
+        """
         b, v = logp.shape[:2]
         uv, _, in_front = project_points(repeat(pts, "b n c -> b v n c", v=v), obs.intrinsics, obs.cam_to_world)
         grid = rearrange(_normalised(uv, obs.image_size), "b v n c -> (b v) 1 n c")  # (B*V, 1, N, 2)
         flat = rearrange(logp, "b v h w -> (b v) 1 h w")  # (B*V, 1, H, W)
         val = F.grid_sample(flat, grid, align_corners=False, padding_mode="border")  # (B*V, 1, 1, N)
         val = rearrange(val, "(b v) 1 1 n -> b v n", b=b)
-        floor = logp.amin(dim=(-2, -1))[..., None]  # (B, V, 1)
-        val = torch.where(_in_frame(uv, in_front, obs.image_size), val, floor)  # (B, V, N)
-        return val.sum(dim=1)  # (B, N)
+        seen = _in_frame(uv, in_front, obs.image_size)  # (B, V, N)
+        count = seen.sum(dim=1)  # (B, N)
+        mean = torch.where(seen, val, torch.zeros_like(val)).sum(dim=1) / count.clamp_min(1)
+        return torch.where(count >= min(2, v), mean, torch.full_like(mean, -math.inf))  # (B, N)
 
     def loss(self, out: HeadOutput, target: ActionTarget, obs: Observation) -> dict[str, Float[Tensor, ""]]:
         """Heatmap CE against a Gaussian at the target's projection (views that miss it are skipped),

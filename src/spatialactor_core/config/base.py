@@ -23,6 +23,8 @@ from pydantic import (
     model_validator,
 )
 
+from ..workspace import DEFAULT_WORKSPACE_BOUNDS
+
 __all__ = [
     "SLOTS",
     "ActionHeadConfig",
@@ -140,8 +142,10 @@ class ModelConfig(FrozenModel):
     proprio_dim: PositiveInt = Field(17, description="Size P of the proprioceptive vector.")
     text_max_length: PositiveInt = Field(77, description="Instruction tokens kept.")
     workspace_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = Field(
-        ((-0.4, -0.5, -0.05), (0.4, 0.5, 0.6)),
-        description="Axis-aligned (min xyz, max xyz) of the workspace in the robot-base frame, metres.",
+        DEFAULT_WORKSPACE_BOUNDS,
+        description="Axis-aligned (min xyz, max xyz) of the workspace in the robot-base frame (the frame of "
+        "observations and targets), metres. Default: the table scenes' workspace seen from the robot base "
+        "(spatialactor_core.workspace); training refuses targets outside it.",
     )
 
     @model_validator(mode="after")

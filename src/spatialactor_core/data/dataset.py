@@ -8,6 +8,7 @@ that converts live captures, so training and evaluation see identical units and 
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -43,13 +44,24 @@ class KeyframeDataset(Dataset):
         demos_per_task: keep only the first this many episodes of each task, taken round-robin
             over variations (slot 0 of every variation, then slot 1, ...), so a smaller set is a
             prefix of a larger one and covers the variations evenly.
+        in_memory: keep each episode's arrays (uint8 RGB, int16 depth, as stored) in memory after
+            the first read, instead of opening its h5 file for every sample.
 
     Raises:
         DatasetError: naming the path, when it does not exist or holds no keyframes.
     """
 
-    def __init__(self, root: str | Path, tasks: list[str] | None = None, demos_per_task: int | None = None) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        tasks: list[str] | None = None,
+        demos_per_task: int | None = None,
+        *,
+        in_memory: bool = True,
+    ) -> None:
         self.root = Path(root)
+        self.in_memory = in_memory
+        self._arrays: dict[Path, dict[str, np.ndarray]] = {}
         if not self.root.is_dir():
             raise DatasetError(f"dataset directory {self.root} does not exist")
         episodes = sorted(
@@ -91,15 +103,41 @@ class KeyframeDataset(Dataset):
 
         out = []
         for path, k, meta in self._items:
-            with h5py.File(path, "r") as f:
-                out.append((str(meta["task"]), np.asarray(f["target_xyz"][k], dtype=np.float64)))
+            if path in self._arrays:
+                xyz = self._arrays[path]["target_xyz"][k]
+            else:
+                with h5py.File(path, "r") as f:
+                    xyz = f["target_xyz"][k]
+            out.append((str(meta["task"]), np.asarray(xyz, dtype=np.float64)))
         return out
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
+    def recorded_workspaces(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+        """Per task, the box containing the workspaces its episodes recorded (robot-base frame);
+        tasks whose episodes predate the record are left out."""
+        boxes: dict[str, list[np.ndarray]] = {}
+        for _, _, meta in self._items:
+            if "workspace_bounds" in meta:
+                boxes.setdefault(str(meta["task"]), []).append(np.asarray(meta["workspace_bounds"], dtype=np.float64))
+        return {
+            task: (tuple(np.stack(b)[:, 0].min(0).tolist()), tuple(np.stack(b)[:, 1].max(0).tolist()))
+            for task, b in boxes.items()
+        }
+
+    def _episode_arrays(self, path: Path) -> Any:
+        """The episode's h5 datasets: cached numpy arrays, or the open file (closed by the caller)."""
         import h5py
 
-        path, k, meta = self._items[i]
+        if path in self._arrays:
+            return contextlib.nullcontext(self._arrays[path])
+        if not self.in_memory:
+            return h5py.File(path, "r")
         with h5py.File(path, "r") as f:
+            self._arrays[path] = {name: f[name][()] for name in _FIELDS}
+        return contextlib.nullcontext(self._arrays[path])
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        path, k, meta = self._items[i]
+        with self._episode_arrays(path) as f:
             obs = raw_to_observation(
                 f["rgb"][k], f["depth_mm"][k], f["intrinsics"][k], f["cam_to_world"][k], f["proprio"][k]
             )
@@ -108,14 +146,21 @@ class KeyframeDataset(Dataset):
                 instruction=str(meta["instruction"]),
                 task=str(meta["task"]),
                 variation=int(meta["variation"]),
-                target_xyz=torch.as_tensor(f["target_xyz"][k]),
-                target_quat=torch.as_tensor(f["target_quat"][k]),
+                target_xyz=torch.as_tensor(np.asarray(f["target_xyz"][k])),
+                target_quat=torch.as_tensor(np.asarray(f["target_quat"][k])),
                 gripper_open=bool(f["gripper_open"][k]),
                 ignore_collision=bool(f["ignore_collision"][k]),
                 keyframe_index=k,
                 episode_id=str(meta["episode_id"]),
             )
         return item
+
+
+_FIELDS = (
+    "rgb", "depth_mm", "intrinsics", "cam_to_world", "proprio", "target_xyz", "target_quat", "gripper_open",
+    "ignore_collision",
+)  # fmt: skip
+"""The per-keyframe datasets of ``keyframes.h5`` a sample reads."""
 
 
 def _episode_order(ep: Path) -> tuple[str, int, int, str]:

@@ -2,9 +2,11 @@
 
 Poses are in ManiSkill's world frame of the table scene (table top at ``z = 0``, workspace around
 the origin, Panda base at ``x = -0.615``). The shoulder cameras sit about 0.5 m from the
-workspace centre with a 1 rad field of view: a 4 cm cube covers a median 124-230 px in them at
-128^2 (front 145, wrist 253; ``benchmarks/camera_coverage.py``), against ~41 px with the first
-rig's shoulder cameras (DESIGN 4b). The wrist
+workspace centre with a 1 rad field of view: a 4 cm cube covers a median 114-191 px in them at
+128^2 (front 149, wrist 253; ``benchmarks/camera_coverage.py``), against ~41 px with the first
+rig's shoulder cameras (DESIGN 4b). The static cameras look at points 0.1-0.12 m above the table,
+not at its surface, so that every keyframe target of the suite (LiftPegUpright raises the peg to
+0.32 m) projects into at least two of them (``tests/sim/test_frames.py``). The wrist
 camera is mounted on the Panda hand link at the RealSense mount of ManiSkill's
 ``panda_wristcam`` URDF, looking along the approach axis.
 
@@ -48,9 +50,9 @@ class CameraSpec:
 
 
 DEFAULT_CAMERAS: dict[str, CameraSpec] = {
-    "front": CameraSpec(eye=(0.42, 0.0, 0.38), target=(-0.05, 0.0, 0.0), fov=0.9),
-    "left_shoulder": CameraSpec(eye=(-0.15, 0.33, 0.36), target=(0.02, 0.0, 0.0), fov=1.0),
-    "right_shoulder": CameraSpec(eye=(-0.15, -0.33, 0.36), target=(0.02, 0.0, 0.0), fov=1.0),
+    "front": CameraSpec(eye=(0.42, 0.0, 0.38), target=(-0.05, 0.0, 0.1), fov=0.9),
+    "left_shoulder": CameraSpec(eye=(-0.15, 0.33, 0.36), target=(0.02, 0.0, 0.12), fov=1.0),
+    "right_shoulder": CameraSpec(eye=(-0.15, -0.33, 0.36), target=(0.02, 0.0, 0.12), fov=1.0),
     # panda_v3.urdf: realsense_joint (rpy 0 -pi/2 pi, xyz 0.035 0 0.036) then (0, 0.02, 0.0115).
     "wrist": CameraSpec(
         fov=math.pi / 2,

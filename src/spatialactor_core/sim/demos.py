@@ -171,7 +171,9 @@ def _get_env(task_id: str, scratch: Path, camera_rig: dict | None) -> DemoEnv:
 
 def _run_unit(args: tuple) -> dict[str, Any]:
     """Produce one successful demo for ``(task, variation, slot)``; worker entry point."""
+    from ..workspace import TABLE_WORKSPACE_WORLD, box_in_frame
     from .keyframes import extract_keyframes
+    from .observation import base_pose_matrix
 
     root, task_id, variation, slot, seeds, camera_rig, exact = args
     root = Path(root)
@@ -203,6 +205,7 @@ def _run_unit(args: tuple) -> dict[str, Any]:
             "instruction": base.instruction,
             "views": list(base.camera_rig.views),
         }
+        workspace = box_in_frame(TABLE_WORKSPACE_WORLD, base_pose_matrix(demo.env))
         store.write_keyframes_h5(tmp / "keyframes.h5", keyframes, frames, obs_index, attrs)
         meta = {
             **attrs,
@@ -212,6 +215,7 @@ def _run_unit(args: tuple) -> dict[str, Any]:
             "num_steps": len(demo.log.log) - 1,
             "seconds": time.perf_counter() - t0,
             "keyframes": store.keyframes_to_json(keyframes),
+            "workspace_bounds": workspace,  # the table workspace seen from this episode's robot base
         }
         store.atomic_write_json(tmp / "meta.json", meta)
         os.rename(tmp, final)

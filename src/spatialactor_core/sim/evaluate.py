@@ -59,6 +59,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
     instruction = env.unwrapped.instruction
     policy.reset(task, instruction)
     policy_s, status, k = 0.0, "keyframe_limit", 0
+    faces0 = getattr(policy, "on_faces", 0)
     gripper_open = True
     if frames is not None:
         frames.append(env.unwrapped.render()[0].cpu().numpy())
@@ -92,6 +93,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
         "steps": len(env.log) - 1,
         "seconds": time.perf_counter() - t0,
         "policy_seconds": policy_s,
+        "predictions_on_box_faces": getattr(policy, "on_faces", 0) - faces0,
     }
 
 
@@ -113,6 +115,7 @@ def summarize(records: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]
             "std": float(np.std(vals)),
             "per_variation": per_var,
             "seconds_per_episode": float(np.median([r["seconds"] - r["policy_seconds"] for r in rs])),
+            "predictions_on_box_faces": int(sum(r.get("predictions_on_box_faces", 0) for r in rs)),
         }
     if tasks:
         out["mean"] = float(np.mean([out["tasks"][t]["mean"] for t in tasks]))

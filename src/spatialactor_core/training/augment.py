@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, replace
 
 import torch
-from jaxtyping import Float
+from jaxtyping import Bool, Float
 from torch import Tensor
 
 from ..interfaces.types import Observation
@@ -50,7 +50,8 @@ class SE3Augmentation:
         max_translation: largest absolute translation per axis, metres (paper: 0.125).
         max_yaw_deg: largest absolute yaw, degrees (paper: 45).
         bounds: workspace ``(min xyz, max xyz)``; the yaw turns about its centre, and a motion that
-            would move the target outside is redrawn (up to ``tries`` times, else identity).
+            would move the target outside is redrawn (up to ``tries`` times, else identity; the
+            caller is told which samples fell back, and the trainer reports the fraction).
     """
 
     max_translation: float
@@ -58,15 +59,26 @@ class SE3Augmentation:
     bounds: tuple[tuple[float, float, float], tuple[float, float, float]]
     tries: int = 10
 
+    @property
+    def enabled(self) -> bool:
+        return self.max_translation > 0 or self.max_yaw_deg > 0
+
     def __call__(
         self,
         obs: Observation,
         target_xyz: Float[Tensor, "B 3"],
         target_quat: Float[Tensor, "B 4"],
         generator: torch.Generator,
-    ) -> tuple[Observation, Float[Tensor, "B 3"], Float[Tensor, "B 4"]]:
-        """Apply one motion per sample to cameras and targets."""
+    ) -> tuple[Observation, Float[Tensor, "B 3"], Float[Tensor, "B 4"], Bool[Tensor, "B"]]:
+        """Apply one motion per sample to cameras and targets.
+
+        Returns:
+            ``(obs, xyz, quat, fell_back)``: ``fell_back`` marks the samples left unmoved because
+            every drawn motion took the target outside the bounds (all False when disabled).
+        """
         b = target_xyz.shape[0]
+        if not self.enabled:
+            return obs, target_xyz, target_quat, torch.zeros(b, dtype=torch.bool)
         lo, hi = torch.tensor(self.bounds[0]), torch.tensor(self.bounds[1])
         centre = (lo + hi) / 2
         motion = torch.eye(4).repeat(b, 1, 1)  # (B, 4, 4)
@@ -87,4 +99,4 @@ class SE3Augmentation:
         new_xyz = torch.einsum("bij,bj->bi", rot, target_xyz) + trans  # (B, 3)
         new_quat = matrix_to_quat(rot @ quat_to_matrix(target_quat))  # (B, 4)
         cams = torch.einsum("bij,bvjk->bvik", motion, obs.cam_to_world)  # (B, V, 4, 4)
-        return replace(obs, cam_to_world=cams), new_xyz, new_quat
+        return replace(obs, cam_to_world=cams), new_xyz, new_quat, pending

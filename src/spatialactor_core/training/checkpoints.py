@@ -70,8 +70,11 @@ def save_training_state(
     policy: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
     state: dict[str, Any],
+    *,
+    retain: frozenset[int] = frozenset(),
 ) -> Path:
-    """Write checkpoint ``step`` and point ``latest`` at it; keep the newest ``KEEP`` checkpoints.
+    """Write checkpoint ``step`` and point ``latest`` at it; keep the newest ``KEEP`` checkpoints
+    and those of the steps in ``retain``.
 
     The model part is a policy checkpoint (:func:`~spatialactor_core.checkpoint.save_policy`), so
     every training checkpoint can be evaluated directly.
@@ -92,8 +95,10 @@ def save_training_state(
     pointer = root / ".latest.tmp"
     pointer.write_text(name)
     os.replace(pointer, root / "latest")
+    kept = {f"step-{k:07d}" for k in retain}
     for old in sorted(p for p in root.glob("step-*") if p.is_dir())[:-KEEP]:
-        shutil.rmtree(old, ignore_errors=True)
+        if old.name not in kept:
+            shutil.rmtree(old, ignore_errors=True)
     return final
 
 

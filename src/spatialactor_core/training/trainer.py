@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ from ..checkpoint import load_policy_weights
 from ..config.base import config_hash
 from ..config.registry_file import flatten
 from ..errors import ConfigError, SpatialActorError
+from ..workspace import check_targets_inside
 from .augment import SE3Augmentation
 from .checkpoints import latest_checkpoint, load_training_state, save_training_state
 from .targets import make_target
@@ -88,9 +90,13 @@ def train(
     device: str | None = None,
     progress: bool = True,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    milestones: tuple[int, ...] = (),
     _init_chain: tuple[str, ...] = (),
 ) -> TrainResult:
     """Train the resolved experiment on the demonstrations in ``data_dir``.
+
+    ``milestones``: steps that are also checkpointed and whose checkpoints are never pruned
+    (``<run_dir>/checkpoints/step-NNNNNNN``), for learning curves.
 
     A run directory that already holds a finished run of the same config is re-used as it is; one
     that holds an unfinished run needs ``resume=True`` (nothing is ever overwritten).
@@ -133,6 +139,9 @@ def train(
             progress=progress, chain=(*_init_chain, resolved.name),
         )  # fmt: skip
     dataset = KeyframeDataset.for_data(data_dir, cfg.data)
+    check_targets_inside(
+        dataset.target_positions(), cfg.pipeline.model.workspace_bounds, recorded=dataset.recorded_workspaces()
+    )
     torch.manual_seed(tcfg.seed)
     policy = catalog.build(cfg).to(dev)
     if init is not None:  # fine-tuning: the weights of another run, then a fresh optimizer and schedule
@@ -179,6 +188,7 @@ def train(
     rot_bins = policy.head.rot_bins
     use_amp = tcfg.amp and dev.type == "cuda"
     losses: list[dict[str, float]] = list(state.get("losses", []))
+    aug_counts = dict(state.get("augmentation", {"samples": 0, "fallbacks": 0}))
     local_batch = tcfg.batch_size // world
     bar = _progress(progress and rank == 0, start_step, tcfg.steps)
     last_ckpt_time = time.monotonic()
@@ -190,7 +200,9 @@ def train(
             obs, tgt = collate([dataset[int(i)] for i in index])
             if noise is not None:
                 obs = apply_depth_noise(obs, noise, gen)
-            obs, xyz, quat = augment(obs, tgt["xyz"], tgt["quat"], gen)
+            obs, xyz, quat, fell_back = augment(obs, tgt["xyz"], tgt["quat"], gen)
+            aug_counts["samples"] += len(fell_back)
+            aug_counts["fallbacks"] += int(fell_back.sum())
             target = make_target(xyz, quat, tgt, rot_bins)
             obs, target = obs.to(dev), _target_to(target, dev)
             torch.manual_seed(tcfg.seed * 1_000_003 + step)
@@ -211,6 +223,7 @@ def train(
             record = {k: float(v.detach()) for k, v in terms.items()}
             record["grad_norm"] = float(grad_norm)
             record["lr"] = optimizer.param_groups[0]["lr"]
+            record["aug_fallback_fraction"] = aug_counts["fallbacks"] / max(aug_counts["samples"], 1)
             losses.append({"step": step + 1, **record})
             if rank == 0:
                 tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
@@ -219,12 +232,14 @@ def train(
             if on_step is not None:
                 on_step(step + 1, record)
             done = step + 1 == tcfg.steps
-            if rank == 0 and (done or (step + 1) % tcfg.checkpoint_every == 0 or time.monotonic() - last_ckpt_time > 300):
+            due = (step + 1) % tcfg.checkpoint_every == 0 or step + 1 in milestones
+            if rank == 0 and (done or due or time.monotonic() - last_ckpt_time > 300):
                 ckpt = save_training_state(
                     run_dir, step + 1, policy, optimizer,
                     {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
                      "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
-                     "pipeline_hash": config_hash(cfg.pipeline), "world_size": world},
+                     "pipeline_hash": config_hash(cfg.pipeline), "world_size": world, "augmentation": aug_counts},
+                    retain=frozenset(milestones),
                 )  # fmt: skip
                 last_ckpt_time = time.monotonic()
     except BaseException as exc:
@@ -239,8 +254,29 @@ def train(
         dist.barrier()
     final = latest_checkpoint(run_dir)
     if rank == 0:
+        _report_augmentation(augment, aug_counts, tracker)
         tracker.finish()
     return TrainResult(run_dir, final, tcfg.steps, losses, tracker.run_id)
+
+
+AUG_FALLBACK_WARN = 0.05
+"""Fraction of samples left unaugmented above which a run says so."""
+
+
+def _report_augmentation(augment: SE3Augmentation, counts: dict[str, int], tracker: Any) -> None:
+    """Log how many samples the SE(3) augmentation left unmoved, and warn when it is more than a few."""
+    if not augment.enabled or not counts["samples"]:
+        return
+    fraction = counts["fallbacks"] / counts["samples"]
+    tags = {"augmentation_fallback_fraction": f"{fraction:.4f}"}
+    if fraction > AUG_FALLBACK_WARN:
+        message = (
+            f"SE(3) augmentation fell back to the identity for {counts['fallbacks']} of {counts['samples']} samples "
+            f"({100 * fraction:.1f} %): its motions take the targets outside model.workspace_bounds"
+        )
+        warnings.warn(message, stacklevel=2)
+        tags["augmentation_warning"] = message
+    tracker.set_tags(tags)
 
 
 def _init_checkpoint(

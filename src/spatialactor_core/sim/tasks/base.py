@@ -27,6 +27,7 @@ import sapien
 import torch
 
 from ..cameras import CameraRig
+from ...workspace import ROBOT_BASE_IN_WORLD
 from ..perturb import PerturbSpec
 
 __all__ = ["MAX_EPISODE_STEPS", "LanguageTaskMixin", "set_actor_colour"]
@@ -34,7 +35,7 @@ __all__ = ["MAX_EPISODE_STEPS", "LanguageTaskMixin", "set_actor_colour"]
 MAX_EPISODE_STEPS = 2000
 """Registered step limit; keyframe execution is bounded by the executor's keyframe limit instead."""
 
-ROBOT_BASE = sapien.Pose(p=[-0.615, 0, 0])
+ROBOT_BASE = sapien.Pose(p=list(ROBOT_BASE_IN_WORLD))
 """Panda root pose in ManiSkill's table scenes (``TableSceneBuilder``); not the world origin."""
 
 

@@ -1,0 +1,172 @@
+"""Frame invariants on real ManiSkill demonstrations of every task of the suite.
+
+The workspace box, the cameras, the targets, the heatmap lift, the augmentation and the entangled
+baseline's normalisation must agree on real data, not only on synthetic fixtures: a box in the
+wrong frame once made every success rate 0 % while the training loss fell.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+pytestmark = pytest.mark.sim
+
+pytest.importorskip("mani_skill")
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """One demo (variation 0) of every task of the core suite."""
+    from spatialactor_core.sim.demos import generate_demos
+
+    root = tmp_path_factory.mktemp("frames") / "core"
+    summary = generate_demos("core", 1, root, variations=[0], progress=False)
+    assert summary["units_given_up"] == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def dataset(demos):
+    from spatialactor_core.data.dataset import KeyframeDataset
+
+    return KeyframeDataset(demos)
+
+
+@pytest.fixture(scope="module")
+def batches(dataset):
+    from spatialactor_core.data.dataset import collate
+
+    return [collate([dataset[i] for i in range(s, min(s + 8, len(dataset)))]) for s in range(0, len(dataset), 8)]
+
+
+def test_every_task_contributes_keyframes(dataset):
+    from spatialactor_core.sim.suites import suite_task_ids
+
+    tasks = {t for t, _ in dataset.target_positions()}
+    assert tasks == set(suite_task_ids("core"))
+
+
+def test_targets_and_recorded_workspace_agree_with_the_default_bounds(dataset):
+    from spatialactor_core.config.base import ModelConfig
+    from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS, check_targets_inside
+
+    assert ModelConfig().workspace_bounds == DEFAULT_WORKSPACE_BOUNDS
+    recorded = dataset.recorded_workspaces()
+    assert set(recorded) == {t for t, _ in dataset.target_positions()}
+    for box in recorded.values():
+        np.testing.assert_allclose(np.asarray(box), np.asarray(DEFAULT_WORKSPACE_BOUNDS), atol=1e-5)
+    check_targets_inside(dataset.target_positions(), DEFAULT_WORKSPACE_BOUNDS, recorded=recorded)
+
+
+def test_every_target_projects_into_at_least_two_views(batches):
+    from spatialactor_core.geometry import project_points
+
+    for obs, tgt in batches:
+        b, v = obs.batch_size, obs.num_views
+        uv, _, in_front = project_points(tgt["xyz"][:, None, None].expand(b, v, 1, 3), obs.intrinsics, obs.cam_to_world)
+        h, w = obs.image_size
+        seen = in_front[..., 0] & (uv[..., 0, 0] >= 0) & (uv[..., 0, 0] < w) & (uv[..., 0, 1] >= 0) & (uv[..., 0, 1] < h)
+        counts = seen.sum(dim=1)  # (B,)
+        assert (counts >= 2).all(), list(zip(tgt["episode_id"], tgt["keyframe_index"].tolist(), counts.tolist()))
+
+
+def test_a_perfect_heatmap_lifts_to_within_1cm_on_every_task(catalog, batches):
+    from spatialactor_core.testing import perfect_heatmap
+
+    policy = catalog.build(catalog.config("spatialactor", preset="tiny").pipeline)
+    worst: dict[str, float] = {}
+    for obs, tgt in batches:
+        xyz = policy.head.lift(perfect_heatmap(obs, tgt["xyz"]), obs)
+        err = (xyz - tgt["xyz"]).norm(dim=-1)  # (B,)
+        for task, e in zip(tgt["task"], err.tolist(), strict=True):
+            worst[task] = max(worst.get(task, 0.0), e)
+    assert len(worst) == 8
+    assert max(worst.values()) < 0.01, {t: round(100 * e, 2) for t, e in worst.items()}
+
+
+def test_the_unprojected_depth_at_the_target_pixel_lies_near_the_object(batches):
+    """Depth units, intrinsics and extrinsics agree: the first keyframe's target (a grasp or
+    push pose at the object) has observed points within a few centimetres."""
+    from spatialactor_core.geometry import unproject_depth
+
+    for obs, tgt in batches:
+        first = tgt["keyframe_index"] == 0
+        if not first.any():
+            continue
+        xyz = unproject_depth(obs.depth, obs.intrinsics, obs.cam_to_world)  # (B, V, 3, H, W)
+        pts = xyz.permute(0, 1, 3, 4, 2).reshape(obs.batch_size, -1, 3)  # (B, V*H*W, 3)
+        valid = (obs.depth > 0).reshape(obs.batch_size, -1)
+        d = (pts - tgt["xyz"][:, None]).norm(dim=-1).masked_fill(~valid, float("inf")).amin(dim=1)  # (B,)
+        assert (d[first] < 0.06).all(), d[first]
+
+
+def test_augmented_cloud_and_target_move_together_and_stay_inside(catalog, batches):
+    from spatialactor_core.geometry import unproject_depth
+    from spatialactor_core.rotation import quat_to_matrix
+    from spatialactor_core.training.augment import SE3Augmentation
+    from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS
+
+    train = catalog.config("spatialactor", preset="tiny").train
+    aug = SE3Augmentation(train.aug_translation, train.aug_yaw_deg, DEFAULT_WORKSPACE_BOUNDS)
+    lo, hi = torch.tensor(DEFAULT_WORKSPACE_BOUNDS[0]), torch.tensor(DEFAULT_WORKSPACE_BOUNDS[1])
+    gen = torch.Generator().manual_seed(0)
+    fallbacks = total = 0
+    for obs, tgt in batches:
+        moved_obs, xyz, quat, fell_back = aug(obs, tgt["xyz"], tgt["quat"], gen)
+        fallbacks, total = fallbacks + int(fell_back.sum()), total + len(fell_back)
+        assert ((xyz >= lo) & (xyz <= hi)).all()
+        before = unproject_depth(obs.depth, obs.intrinsics, obs.cam_to_world)  # (B, V, 3, H, W)
+        after = unproject_depth(moved_obs.depth, moved_obs.intrinsics, moved_obs.cam_to_world)
+        valid = obs.depth > 0  # (B, V, 1, H, W)
+        # a rigid motion: every point keeps its distance to the target
+        d0 = (before - tgt["xyz"][:, None, :, None, None]).norm(dim=2, keepdim=True)
+        d1 = (after - xyz[:, None, :, None, None]).norm(dim=2, keepdim=True)
+        assert (d0 - d1).abs()[valid].max() < 1e-4
+        moved = ~fell_back
+        if moved.any():  # the cloud really moved with the target
+            shift = (after - before).norm(dim=2, keepdim=True)[moved][valid[moved]]
+            assert shift.mean() > 1e-3
+        assert (torch.linalg.det(quat_to_matrix(quat)) > 0.999).all()
+    assert fallbacks / total <= 0.05
+
+
+def test_entangled_xyz_normalisation_is_inside_unit_cube_for_points_in_the_box(catalog, batches):
+    from spatialactor_core.geometry import unproject_depth
+    from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS
+
+    policy = catalog.build(catalog.config("rvt2-baseline", preset="tiny").pipeline)
+    lo, hi = (torch.tensor(c).view(1, 3, 1, 1) for c in DEFAULT_WORKSPACE_BOUNDS)
+    inside_share = []
+    for obs, _ in batches:
+        depth = obs.depth.flatten(0, 1)  # (B*V, 1, H, W)
+        xyz = unproject_depth(depth, obs.intrinsics.flatten(0, 1), obs.cam_to_world.flatten(0, 1))
+        norm = policy.geometry.normalised_points(xyz, depth)  # (B*V, 3, H, W)
+        inside = ((xyz >= lo) & (xyz <= hi)).all(dim=1, keepdim=True) & (depth > 0)  # (B*V, 1, H, W)
+        assert norm.permute(0, 2, 3, 1)[inside[:, 0]].abs().max() <= 1.0 + 1e-5
+        inside_share.append(inside.float().sum() / (depth > 0).float().sum())
+    # the box holds most of what the cameras see (table, objects, robot), not a sliver of it
+    assert float(torch.stack(inside_share).mean()) > 0.5
+
+
+def test_a_tiny_policy_overfits_one_real_demo(catalog, demos, tmp_path):
+    """A broken decoder, frame or target can hide behind a falling loss; the keyframe error cannot."""
+    from spatialactor_core.checkpoint import load_policy
+    from spatialactor_core.data.dataset import KeyframeDataset
+    from spatialactor_core.offline import keyframe_errors
+    from spatialactor_core.training.trainer import train
+
+    sets = [
+        "data.suite=core", "data.tasks=[SA-PickColorCube-v1]", "data.demos_per_task=1", "train.steps=100",
+        "train.batch_size=4", "train.lr_reference_batch=4", "train.lr=3e-3", "train.warmup_steps=10",
+        "train.aug_translation=0", "train.aug_yaw_deg=0", "train.checkpoint_every=100",
+    ]  # fmt: skip
+    resolved = catalog.resolve("spatialactor", preset="tiny", sets=sets)
+    result = train(catalog, resolved, data_dir=demos, runs_dir=tmp_path / "runs", progress=False,
+                   tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")  # fmt: skip
+    policy = load_policy(result.checkpoint, catalog.components, catalog.resolve_weights)
+    errors = keyframe_errors(policy, KeyframeDataset.for_data(demos, resolved.config.data), None)
+    assert errors["keyframes"] == 3
+    assert errors["trans_cm"] < 3.0 and errors["within_5cm"] == 1.0, errors
+    assert errors["rot_deg"] < 20.0 and errors["gripper_acc"] == 1.0, errors
