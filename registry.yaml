@@ -18,7 +18,10 @@ presets:
       zoedepth: {variant: tiny}
       sgm_gate: {mid_channels: 16}
       heatmap_se3: {grid_size: 24, mlp_hidden: 64}
-    train: {batch_size: 8, lr_reference_batch: 8, lr: 1.0e-3, warmup_steps: 50}
+    # lr 3e-3 and translation-only augmentation: benchmarks/results/learning.md. With real cameras a
+    # world-frame yaw changes the rotation target but not the images (the paper's yaw suits
+    # re-rendered virtual views).
+    train: {batch_size: 8, lr_reference_batch: 8, lr: 3.0e-3, warmup_steps: 50, aug_yaw_deg: 0}
   # `tiny` with the frozen Depth-Anything-V2 expert pre-trained offline in simulation
   # (`spatialactor pretrain-expert --suite core --variant tiny --out DIR/spatialactor-expert-tiny`,
   # found through $SPATIALACTOR_WEIGHTS=DIR): a randomly initialised frozen expert gives SGM nothing.
@@ -34,6 +37,8 @@ tables:
     paper: tab:ablation
     rows: [rvt2-baseline, spatialactor-decouple-only, spatialactor-no-spt, spatialactor]
     eval_noise: [none, heavy]
+    # as the reference code runs it: the heavy column from runs trained under heavy noise
+    train_noise: matched
     paper_numbers:
       rvt2-baseline: [81.4, 57.0]
       spatialactor-decouple-only: [85.1, 68.7]
@@ -48,11 +53,12 @@ tables:
       - {text: "SPT helps under heavy noise (73.9 -> 76.4)", better: spatialactor, than: spatialactor-no-spt, noise: heavy}
       - {text: "SpatialActor beats RVT-2 (81.4 -> 87.4)", better: spatialactor, than: rvt2-baseline, noise: none}
   noise:
-    # The paper does not say that training saw the noise, and its ablation table's heavy-noise
-    # column repeats this table's heavy row: one model per method, evaluated at every level.
+    # The reference code adds the configured noise in its training update and in its evaluation
+    # step, reading it back from the checkpoint: one run per method and level, trained under it.
     paper: tab:noise_results
     rows: [rvt2-baseline, spatialactor]
     eval_noise: [light, middle, heavy]
+    train_noise: matched
     paper_numbers:
       rvt2-baseline: [72.5, 68.4, 57.0]
       spatialactor: [86.4, 85.3, 76.4]
@@ -60,10 +66,11 @@ tables:
       - {text: "SpatialActor beats RVT-2 under light noise (+13.9)", better: spatialactor, than: rvt2-baseline, noise: light}
       - {text: "SpatialActor beats RVT-2 under middle noise (+16.9)", better: spatialactor, than: rvt2-baseline, noise: middle}
       - {text: "SpatialActor beats RVT-2 under heavy noise (+19.4)", better: spatialactor, than: rvt2-baseline, noise: heavy}
-  noise_trained:
-    paper: "none (project variant of tab:noise_results: trained under the noise it is evaluated at)"
-    rows: [rvt2-baseline-light, spatialactor-light, rvt2-baseline-middle, spatialactor-middle,
-           rvt2-baseline-heavy, spatialactor-heavy]
+  noise_clean_trained:
+    # The project's extra table: the clean-trained runs evaluated at every noise level (robustness
+    # to noise never seen in training); not what the paper's numbers measure.
+    paper: "none (project variant of tab:noise_results: trained clean, evaluated under noise)"
+    rows: [rvt2-baseline, spatialactor]
     eval_noise: [light, middle, heavy]
   backbone:
     paper: tab:backbone
@@ -101,9 +108,12 @@ scales:
     demos_per_variation: 1
     set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.checkpoint_every=5,
           eval.suite=smoke, eval.episodes=2, "eval.seeds=[0]"]
-  # cpu: what 2 CPU cores finish in about two hours for the ablation and noise tables together
-  # (4 configs x 3 seeds, split over two processes by benchmarks/cpu_tables.sh). Every row gets
-  # the same demos, steps and seeds; evaluation is on the tasks whose keyframes the oracle replays.
+  # cpu: the ablation and noise tables on 2 CPU cores (split over two processes by
+  # benchmarks/cpu_tables.sh). Trained under each evaluation noise (train_noise: matched), the
+  # ablation table is 4 rows x 2 levels and the noise table 2 rows x 3 levels (its heavy runs are
+  # the ablation table's), so 12 runs per training seed. Every row gets the same demos, steps and
+  # seeds; evaluation is on the tasks whose keyframes the oracle replays. This budget has not been
+  # run since the workspace box was moved into the robot-base frame (docs/frames.md).
   cpu:
     preset: tiny-sim-expert
     demos_per_variation: 4

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -153,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     resolved = cat.resolve(args.entry, preset=args.preset, sets=_budget(args))
     reference = task_mean_errors(KeyframeDataset.for_data(data, resolved.config.data), KeyframeDataset(heldout))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    command = "python " + " ".join(["benchmarks/learning.py", *(argv if argv is not None else sys.argv[1:])])
+    command = "python " + shlex.join(["benchmarks/learning.py", *(argv if argv is not None else sys.argv[1:])])
     report = {"command": command, "machine": _machine(), "entry": args.entry, "preset": args.preset,
               "suite": args.suite, "training_demos": str(data), "heldout_demos": str(heldout),
               "task_mean_reference": reference, "points": points}  # fmt: skip

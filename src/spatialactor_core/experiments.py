@@ -45,11 +45,13 @@ class RowResult:
 
 @dataclass(frozen=True)
 class Job:
-    """One (row, seed) of a table: a resolved config that is trained once and evaluated."""
+    """One (row, seed) of a table, or (row, seed, noise) when the table trains under its
+    evaluation noise: a resolved config that is trained once and evaluated."""
 
     row: str
     seed: int | None
     resolved: Resolved
+    noise: str | None = None  # the one noise level this run is trained and evaluated at; None: every level
 
 
 HELDOUT_SEED0 = 20_000_000  # held-out demos: above the training seeds and the evaluation episodes' seeds
@@ -251,6 +253,11 @@ def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], dict
     scale without ``seeds`` trains each row once and the spread is over the evaluation seeds. A
     table's ``set`` applies after the scale's; its ``row_set`` (the few-shot data budget) applies
     last and to the rows only: a row's ``train.init_from: entry:NAME`` run is resolved without it.
+
+    A table with ``train_noise: matched`` trains every row once per evaluation noise level, under
+    that noise, and evaluates each run at its own level only, as the reference code does (it adds
+    the configured noise in its training update and reads it back from the checkpoint to evaluate).
+    Otherwise one clean-trained run per row is evaluated at every level.
     """
     spec = catalog.registry_file.tables.get(table)
     if spec is None:
@@ -262,12 +269,16 @@ def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], dict
     table_sets = list(spec.get("row_set", []))  # the rows only, not the runs they start from
     preset = scale_spec.get("preset", "paper")
     seeds: list[int | None] = list(scale_spec.get("seeds") or [None])
+    matched = spec.get("train_noise", "none") == "matched"
+    levels: list[str | None] = list(spec.get("eval_noise", ["none"])) if matched else [None]
     jobs = []
     for seed in seeds:
         seed_sets = [] if seed is None else [f"train.seed={seed}", f"eval.seeds=[{seed}]"]
         for name in spec["rows"]:
-            resolved = catalog.resolve(name, preset=preset, sets=sets + seed_sets + table_sets)
-            jobs.append(Job(name, seed, replace(resolved, init_sets=tuple(sets + seed_sets))))
+            for level in levels:
+                noise_sets = [] if level is None else [f"train.noise={level}", f"eval.noise={level}"]
+                resolved = catalog.resolve(name, preset=preset, sets=sets + seed_sets + noise_sets + table_sets)
+                jobs.append(Job(name, seed, replace(resolved, init_sets=tuple(sets + seed_sets)), level))
     return jobs, spec, scale_spec
 
 
@@ -281,18 +292,24 @@ def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises
         if len(mine) == 1 and mine[0][0].seed is None:
             out.append(mine[0][1])
             continue
-        per_seed = {n: {job.seed: r.success[n][0] for job, r in mine} for n in noises}
-        success = {n: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for n, v in per_seed.items()}
+        # the runs behind each noise level: every run, or the one trained under that level
+        at = {n: [(job, r) for job, r in mine if job.noise in (None, n)] for n in noises}
+        unseeded = all(job.seed is None for job, _ in mine)
+        per_seed = {n: {job.seed: r.success[n][0] for job, r in at[n]} for n in noises}
+        if unseeded:  # one run per level: its spread over evaluation seeds
+            success = {n: at[n][0][1].success[n] for n in noises}
+        else:
+            success = {n: (float(np.mean(list(v.values()))), float(np.std(list(v.values())))) for n, v in per_seed.items()}
         first = mine[0][1]
         offline: dict[str, dict[str, tuple[float, float]]] = {}
         for n in noises:
-            if all(n in r.offline for _, r in mine):
-                values = {k: [r.offline[n][k][0] for _, r in mine] for k in OFFLINE_METRICS}
+            if all(n in r.offline for _, r in at[n]):
+                values = {k: [r.offline[n][k][0] for _, r in at[n]] for k in OFFLINE_METRICS}
                 offline[n] = {k: (float(np.mean(v)), float(np.std(v))) for k, v in values.items()}
         out.append(RowResult(
             name, first.hash, first.toggles, success, first.run_dir, per_seed=per_seed,
-            run_dirs=tuple(r.run_dir for _, r in mine), episodes={n: sum(r.episodes.get(n, 0) for _, r in mine) for n in noises},
-            offline=offline,
+            run_dirs=tuple(r.run_dir for _, r in mine),
+            episodes={n: sum(r.episodes.get(n, 0) for _, r in at[n]) for n in noises}, offline=offline,
         ))  # fmt: skip
     return out
 
@@ -331,8 +348,9 @@ def reproduce_table(
     noises = tuple(spec.get("eval_noise", ["none"]))
     index, count = shard
     results = [
-        (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir, noises=noises,
-                      tracking_uri=tracking_uri, offline_data=offline_data))
+        (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
+                      noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,
+                      offline_data=offline_data))
         for job in jobs[index::count]
     ]  # fmt: skip
     if count > 1:
@@ -342,16 +360,18 @@ def reproduce_table(
     command = f"spatialactor reproduce {table} --scale {scale}"
     seeds = [j.seed for j in jobs if j.seed is not None]
     spread = "std over training seeds" if seeds else "std over evaluation seeds"
+    trained = ("each column from runs trained under that column's noise"
+               if spec.get("train_noise", "none") == "matched" else "every column from the same clean-trained runs")  # fmt: skip
     payload = {
         "table": table, "paper_table": spec.get("paper"), "scale": scale, "command": command,
-        "machine": _machine(), "spread": spread, "scale_settings": scale_spec,
+        "machine": _machine(), "spread": spread, "training_noise": trained, "scale_settings": scale_spec,
         "rows": [r.__dict__ for r in rows], "paper_numbers": spec.get("paper_numbers", {}),
     }  # fmt: skip
     shown = f"`{command}`"
     if scale_spec.get("script"):
         shown = f"`bash {scale_spec['script']}` (its shards, then `{command}`)"
     md = [f"# {table} ({spec.get('paper', '')}), scale `{scale}`", "", f"Command: {shown}", "",
-          f"Machine: {_machine()}", "", f"Success rates in %, mean ± {spread}.", "",
+          f"Machine: {_machine()}", "", f"Success rates in %, mean ± {spread}; {trained}.", "",
           _format_rows(rows, noises, spec.get("paper_numbers")), ""]  # fmt: skip
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)

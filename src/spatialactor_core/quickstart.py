@@ -23,9 +23,9 @@ def run_quickstart(
     out: Path,
     *,
     suite: str = "smoke",
-    per_variation: int = 2,
-    steps: int = 300,
-    episodes: int = 4,
+    per_variation: int = 16,
+    steps: int = 600,
+    episodes: int = 20,
     seeds: tuple[int, ...] = (0,),
     workers: int = 2,
     catalog: Any = None,
@@ -126,9 +126,9 @@ def add_subcommands(sub: Any) -> None:
     p = sub.add_parser("quickstart", help="Demos -> train the tiny preset -> evaluate against random, on the CPU.")
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="Output directory (resumable).")
     p.add_argument("--suite", default="smoke", help="Task suite.")
-    p.add_argument("--per-variation", type=int, default=2, help="Demonstrations per task variation.")
-    p.add_argument("--steps", type=int, default=300, help="Training steps.")
-    p.add_argument("--episodes", type=int, default=4, help="Evaluation episodes per task and seed.")
+    p.add_argument("--per-variation", type=int, default=16, help="Demonstrations per task variation.")
+    p.add_argument("--steps", type=int, default=600, help="Training steps.")
+    p.add_argument("--episodes", type=int, default=20, help="Evaluation episodes per task and seed.")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="Evaluation seeds.")
     p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")
     p.set_defaults(func=cmd_quickstart)

@@ -28,6 +28,10 @@ tables:
     paper: tab:t
     rows: [base-row, no-sgm]
     eval_noise: [none, heavy]
+  tm:
+    rows: [base-row, no-sgm]
+    eval_noise: [none, heavy]
+    train_noise: matched
   ft:
     rows: [tuned]
     set: [data.demos_per_task=30]
@@ -212,7 +216,36 @@ def test_keyframe_errors_say_nothing_when_neither_row_beats_the_reference():
 def test_success_claims_wait_until_a_row_beats_the_task_mean_reference():
     from spatialactor_core.experiments import judge_claim
 
-    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "none"}
+    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "heavy"}
     rows = [_row("a", (0.6, 0.05), (20.0, 0.1)), _row("b", (0.4, 0.05), (25.0, 0.1))]
     assert judge_claim(claim, rows, reference_cm=30.0)["verdict"] == "reproduces"
     assert judge_claim(claim, rows, reference_cm=12.0)["verdict"].startswith("untested (held-out error")
+
+
+def test_matched_training_noise_plans_one_run_per_level_trained_and_evaluated_under_it(table_catalog):
+    jobs, _, _ = plan_jobs(table_catalog, "tm", "seeded")
+    assert [(j.row, j.seed, j.noise) for j in jobs[:4]] == [
+        ("base-row", 3, "none"), ("base-row", 3, "heavy"), ("no-sgm", 3, "none"), ("no-sgm", 3, "heavy"),
+    ]  # fmt: skip
+    assert len(jobs) == 12 and len({j.resolved.hash for j in jobs}) == 12
+    for job in jobs:
+        assert job.resolved.config.train.noise == job.resolved.config.eval.noise == job.noise
+    clean = plan_jobs(table_catalog, "t", "seeded")[0]
+    assert jobs[0].resolved.hash == clean[0].resolved.hash  # the clean column is the clean-trained run
+    rates = {("base-row", "none"): 0.6, ("base-row", "heavy"): 0.4, ("no-sgm", "none"): 0.5, ("no-sgm", "heavy"): 0.1}
+    results = [
+        (j, RowResult(j.row, j.resolved.hash, j.resolved.toggles, {j.noise: (rates[j.row, j.noise] + 0.01 * j.seed, 0.0)},
+                      f"runs/{j.row}-{j.seed}-{j.noise}", episodes={j.noise: 6}))
+        for j in jobs
+    ]  # fmt: skip
+    rows = aggregate_rows(["base-row", "no-sgm"], results, ("none", "heavy"))
+    assert rows[0].success["heavy"][0] == pytest.approx(0.44) and rows[1].success["none"][0] == pytest.approx(0.54)
+    assert rows[0].per_seed["heavy"] == pytest.approx({3: 0.43, 4: 0.44, 5: 0.45})
+    assert rows[0].episodes == {"none": 18, "heavy": 18} and len(rows[0].run_dirs) == 6
+
+
+def test_unknown_training_noise_mode_fails_at_load(catalog, tmp_path):
+    path = tmp_path / "registry.yaml"
+    path.write_text(textwrap.dedent(REGISTRY).replace("train_noise: matched", "train_noise: always"))
+    with pytest.raises(ConfigError, match="train_noise must be 'none'.*or 'matched'"):
+        Catalog(catalog.pm, catalog.report, registry_path=path).registry_file

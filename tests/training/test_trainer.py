@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sqlite3
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -165,3 +166,20 @@ def test_init_from_a_path_another_architecture_and_a_cycle_are_refused(tmp_path,
         train(cat, cat.resolve("toy", sets=[f"train.init_from={wide.run_dir}"]), data_dir=data, runs_dir=runs,
               progress=False, tracking_uri=uri)  # fmt: skip
     assert not list(runs.glob("toy-loop-*")) and len(list(runs.glob("toy-*"))) == 1  # nothing half-written
+
+
+def test_augmentation_that_falls_back_to_the_identity_says_so(tmp_path, uri):
+    data = write_dataset(tmp_path / "d", episodes=2)
+    cat = toy_catalog(tmp_path)
+    from spatialactor_core.data.dataset import KeyframeDataset
+
+    xyz = torch.from_numpy(np.stack([p for _, p in KeyframeDataset(data).target_positions()]))
+    lo, hi = (xyz.min(0).values - 1e-3).tolist(), (xyz.max(0).values + 1e-3).tolist()
+    box = f"model.workspace_bounds=[{lo},{hi}]"  # holds the targets, but hardly any moved target
+    with pytest.warns(UserWarning, match=r"SE\(3\) augmentation fell back to the identity for \d+ of 24 samples"):
+        result = train(cat, cat.resolve("toy", sets=[box]), data_dir=data, runs_dir=tmp_path / "runs", progress=False,
+                       tracking_uri=uri)  # fmt: skip
+    assert result.losses[-1]["aug_fallback_fraction"] > 0.05
+    db = sqlite3.connect(uri.removeprefix("sqlite:///"))
+    tags = dict(db.execute("select key, value from tags where run_uuid = ?", (result.mlflow_run_id,)))
+    assert float(tags["augmentation_fallback_fraction"]) > 0.05 and "fell back" in tags["augmentation_warning"]

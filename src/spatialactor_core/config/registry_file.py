@@ -105,6 +105,9 @@ class RegistryFile:
                 if row not in entries:
                     raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
             noises = (spec or {}).get("eval_noise", ["none"])
+            if (spec or {}).get("train_noise", "none") not in ("none", "matched"):
+                raise ConfigError(f"{path}: table {table!r}: train_noise must be 'none' (clean-trained runs evaluated "
+                                  f"at every level) or 'matched' (one run per level, trained under it)")  # fmt: skip
             for i, claim in enumerate((spec or {}).get("claims", [])):
                 where = f"{path}: table {table!r}: claims[{i}]"
                 if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
