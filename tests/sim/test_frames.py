@@ -22,7 +22,9 @@ def demos(tmp_path_factory):
     from spatialactor_core.sim.demos import generate_demos
 
     root = tmp_path_factory.mktemp("frames") / "core"
-    summary = generate_demos("core", 1, root, variations=[0], progress=False)
+    # worker processes: PhysX keeps hidden state across episodes in one process, and later tests
+    # compare this process's episodes with fresh processes'
+    summary = generate_demos("core", 1, root, workers=2, variations=[0], progress=False)
     assert summary["units_given_up"] == 0
     return root
 

@@ -17,8 +17,9 @@ from .base import LanguageTaskMixin, set_actor_colour
 
 __all__ = ["TableTask", "PARK_XY"]
 
-PARK_XY = (3.0, 3.0)
-"""Unused slots rest on the floor here, far outside every camera's view."""
+PARK_XY = (3.0, 0.0)
+"""Unused slots rest on the floor here, 3 m in front of the table: behind the front camera and outside
+the shoulder cameras' fields of view (their colours keep the last episode's, so no camera may see them)."""
 
 
 class TableTask(LanguageTaskMixin, BaseEnv):
