@@ -43,7 +43,7 @@ ROBOT_BASE_IN_WORLD: tuple[float, float, float] = (-0.615, 0.0, 0.0)
 
 
 class WorkspaceError(ConfigError, ValueError):
-    """Targets or predictions lie outside the workspace box the policy searches."""
+    """Training targets lie outside the workspace box the policy searches, or are not finite."""
 
 
 def box_in_frame(bounds: Bounds, frame_from_world: Float[np.ndarray, "4 4"]) -> Bounds:

@@ -118,10 +118,8 @@ class KeyframeDataset(Dataset):
         for _, _, meta in self._items:
             if "workspace_bounds" in meta:
                 boxes.setdefault(str(meta["task"]), []).append(np.asarray(meta["workspace_bounds"], dtype=np.float64))
-        return {
-            task: (tuple(np.stack(b)[:, 0].min(0).tolist()), tuple(np.stack(b)[:, 1].max(0).tolist()))
-            for task, b in boxes.items()
-        }
+        stacked = {task: np.stack(b) for task, b in boxes.items()}  # (N, 2, 3) per task
+        return {task: (tuple(b[:, 0].min(0).tolist()), tuple(b[:, 1].max(0).tolist())) for task, b in stacked.items()}
 
     def _episode_arrays(self, path: Path) -> Any:
         """The episode's h5 datasets: cached numpy arrays, or the open file (closed by the caller)."""
