@@ -100,13 +100,23 @@ tables:
   depth_expert:
     paper: "none (project ablation: Depth-Anything-V2 vs ZoeDepth)"
     rows: [spatialactor, spatialactor-zoedepth]
+  views:
+    # What the networks look at: the four cameras, RVT-2's orthographic virtual views of their
+    # point cloud, and the virtual views with the zoomed second stage. The paper follows RVT-2
+    # (virtual views, two stages); RVT's appendix reports 27.2 % for input cameras. Heavy noise is
+    # defined on the cloud, so only the virtual rows see it as the paper does.
+    paper: "none (RVT-2's renderer and stages, which the paper builds on)"
+    rows: [spatialactor, spatialactor-virtual, spatialactor-virtual-2stage, rvt2-baseline, rvt2-baseline-virtual,
+           rvt2-baseline-virtual-2stage]
+    eval_noise: [none, heavy]
+    train_noise: matched
 
 # Budgets: `set` is applied to every row after the preset (same data, steps and seeds for all).
 scales:
   smoke:
     preset: tiny
     demos_per_variation: 1
-    set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.checkpoint_every=5,
+    set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.warmup_steps=2, train.checkpoint_every=5,
           eval.suite=smoke, eval.episodes=2, "eval.seeds=[0]"]
   # cpu: the ablation and noise tables on 2 CPU cores (split over two processes by
   # benchmarks/cpu_tables.sh). Trained under each evaluation noise (train_noise: matched), the
@@ -189,6 +199,29 @@ configs:
     base: spatialactor
     override:
       model: {views: [front]}
+
+  spatialactor-virtual:
+    description: SpatialActor on three orthographic virtual views (top, front, side) of the cameras' point cloud.
+    paper: {table: "views (RVT-2's renderer)", row: "virtual views, one stage"}
+    base: spatialactor
+    override:
+      model: {virtual_views: {stages: 1}}
+  spatialactor-virtual-2stage:
+    description: SpatialActor on virtual views with RVT-2's second stage, zoomed x4 around the first stage's point.
+    paper: {table: "views (RVT-2's renderer)", row: "virtual views, two stages (the paper's setting)"}
+    base: spatialactor
+    override:
+      model: {virtual_views: {stages: 2}}
+  rvt2-baseline-virtual:
+    paper: {table: "views (RVT-2's renderer)", row: "RVT-2 baseline, virtual views, one stage"}
+    base: rvt2-baseline
+    override:
+      model: {virtual_views: {stages: 1}}
+  rvt2-baseline-virtual-2stage:
+    paper: {table: "views (RVT-2's renderer)", row: "RVT-2 baseline, virtual views, two stages (RVT-2 itself)"}
+    base: rvt2-baseline
+    override:
+      model: {virtual_views: {stages: 2}}
 
   # Noise table: trained and evaluated under the same point-cloud noise level.
   rvt2-baseline-light:

@@ -26,9 +26,16 @@ VARIANTS: dict[str, list[str]] = {
     "translation + yaw": ["train.aug_translation=0.125", "train.aug_yaw_deg=45"],  # the paper's
     "translation only": ["train.aug_translation=0.125", "train.aug_yaw_deg=0"],
     "none": ["train.aug_translation=0", "train.aug_yaw_deg=0"],
+    "virtual views, translation + yaw": [
+        "model.virtual_views={stages: 1}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
+    ],
+    "virtual two-stage, translation + yaw": [
+        "model.virtual_views={stages: 2}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
+    ],
 }
-"""SE(3) augmentation variants. With real cameras a world-frame yaw changes the rotation target but
-not the images, so the image content no longer determines the label."""
+"""SE(3) augmentation and view variants. With real cameras a world-frame yaw changes the rotation
+target but not the images, so the image content no longer determines the label; virtual views
+render the moved cloud again (``spatialactor_core.render``)."""
 
 
 def curve(cat: Any, name: str, sets: list[str], args: argparse.Namespace, data: Path, heldout: Path) -> list[dict[str, Any]]:

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ from .config.base import SLOTS, ComponentConfig, PipelineConfig, Slot, WeightsRe
 from .config.experiment import ExperimentConfig
 from .config.registry_file import RegistryFile, apply_sets, deep_merge
 from .errors import ConfigError, RegistryError, WeightsError
-from .plugins import PluginLoadReport, make_plugin_manager
+from .plugins import PluginLoadReport, installed_plugin_names, make_plugin_manager
 from .registry import AblationRegistry, ComponentRegistry, format_validation_error
 
 __all__ = ["Catalog", "Resolved", "default_registry_path"]
@@ -167,6 +168,7 @@ class Catalog:
             if spec["base"] in chain:
                 raise RegistryError(f"{self.registry_file.path}: preset base cycle: {' -> '.join((*chain, spec['base']))}")
             raw = self._apply_preset(raw, spec["base"], chain)
+        self._check_preset_kinds(preset, spec.get("kinds") or {})
         out = dict(raw)
         pipeline = dict(out["pipeline"])
         for slot in SLOTS:
@@ -178,6 +180,21 @@ class Catalog:
         for section in ("data", "train", "eval"):
             out[section] = deep_merge(out.get(section, {}), spec.get(section) or {})
         return out
+
+    def _check_preset_kinds(self, preset: str, kinds: dict[str, Any]) -> None:
+        """A preset's ``kinds:`` may only name registered kinds; while an installed plugin is not
+        loaded (blocked, failed, autoload off) an unknown one may be its, and is only warned about."""
+        known = {slot: self.components.kinds(slot) for slot in SLOTS}
+        unknown = sorted(set(kinds) - {k for names in known.values() for k in names})
+        if not unknown:
+            return
+        listing = "; ".join(f"{slot}: {', '.join(names)}" for slot, names in known.items() if names)
+        msg = (f"{self.registry_file.path}: preset {preset!r}: kinds: unknown kind(s) {', '.join(map(repr, unknown))} "
+               f"(a kind of no slot); known kinds: {listing}")  # fmt: skip
+        unloaded = sorted(set(installed_plugin_names()) - {i.name for i in self.report.loaded})
+        if not (self.report.blocked or self.report.failed or unloaded):
+            raise RegistryError(msg)
+        warnings.warn(f"{msg}; it may be a kind of a plugin not loaded", stacklevel=4)
 
     def _validate(self, raw: dict[str, Any], where: str) -> ExperimentConfig:
         try:

@@ -1,10 +1,13 @@
 """Policy checkpoints: ``model.safetensors`` (the state dict) + ``config.json`` (the resolved
-pipeline config and its hash), each written atomically (temporary file, then ``os.replace``)."""
+pipeline config, its hash and the sha256 of the weights file), each written atomically (temporary
+file, then ``os.replace``). Loading verifies the sha256; checkpoints written before it was recorded
+load unchecked."""
 
 from __future__ import annotations
 
+import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -21,14 +24,54 @@ from .registry import ComponentRegistry
 __all__ = [
     "CONFIG_FILE",
     "WEIGHTS_FILE",
+    "file_sha256",
     "load_policy",
     "load_policy_weights",
     "read_checkpoint_config",
     "save_policy",
+    "verify_sha256",
 ]
 
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
+
+
+def file_sha256(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def verify_sha256(directory: Path, recorded: Mapping[str, str], where: str) -> None:
+    """Check the files of ``directory`` against the sha256 digests ``recorded`` (file name -> hex).
+
+    Raises:
+        WeightsError: a file is missing or its bytes differ from what was saved; names the file.
+    """
+    for name, digest in recorded.items():
+        path = Path(directory) / name
+        try:
+            actual = file_sha256(path)
+        except OSError as exc:
+            raise WeightsError(f"{path}: corrupt or incomplete checkpoint: cannot read it: {exc.strerror}") from None
+        if actual != digest:
+            raise WeightsError(
+                f"{path}: corrupt or incomplete checkpoint: sha256 {actual[:16]}... differs from the "
+                f"{digest[:16]}... recorded in {where}"
+            )
+
+
+def _recorded_sha256(directory: Path) -> dict[str, str]:
+    """The digests ``config.json`` records; none for a checkpoint older than them, or without a config."""
+    try:
+        meta = json.loads((directory / CONFIG_FILE).read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+    digests = meta.get("sha256", {}) if isinstance(meta, dict) else {}
+    return {str(k): str(v) for k, v in digests.items()} if isinstance(digests, dict) else {}
 
 
 def save_policy(policy: SpatialActorPolicy, directory: str | Path) -> Path:
@@ -44,6 +87,7 @@ def save_policy(policy: SpatialActorPolicy, directory: str | Path) -> Path:
     atomic_write(
         directory / WEIGHTS_FILE, lambda p: save_file(tensors, str(p), metadata={"config_hash": meta["config_hash"]})
     )
+    meta["sha256"] = {WEIGHTS_FILE: file_sha256(directory / WEIGHTS_FILE)}
     atomic_write(directory / CONFIG_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n"))
     return directory
 
@@ -85,8 +129,9 @@ def load_policy_weights(policy: SpatialActorPolicy, directory: str | Path, *, ch
         check_config: refuse a checkpoint whose config hash differs from ``policy.config``'s.
 
     Raises:
-        WeightsError: files missing or corrupt, the config hash differs, or tensor names or shapes
-            differ; the message names the path and the first mismatches.
+        WeightsError: files missing or corrupt (a sha256 that differs from the recorded one), the
+            config hash differs, or tensor names or shapes differ; the message names the path and
+            the first mismatches.
     """
     directory = Path(directory)
     if check_config:
@@ -100,6 +145,7 @@ def load_policy_weights(policy: SpatialActorPolicy, directory: str | Path, *, ch
                 f"policy {current_hash}): {shown or 'configs differ'}"
             )
     path = directory / WEIGHTS_FILE
+    verify_sha256(directory, _recorded_sha256(directory), str(directory / CONFIG_FILE))
     try:
         tensors = load_file(str(path))
     except (OSError, SafetensorError) as exc:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "PluginError", "RegistryError", "SpatialActorError", "WeightsError"]
+__all__ = ["ConfigError", "ObservationError", "PluginError", "RegistryError", "SpatialActorError", "WeightsError"]
 
 
 class SpatialActorError(Exception):
@@ -11,6 +11,10 @@ class SpatialActorError(Exception):
 
 class ConfigError(SpatialActorError):
     """A configuration value, field or file is invalid."""
+
+
+class ObservationError(SpatialActorError, ValueError):
+    """An observation has the wrong shape, non-finite or out-of-range values, or does not fit the model."""
 
 
 class RegistryError(SpatialActorError):

@@ -1,7 +1,8 @@
 """Experiments: train + evaluate registry entries side by side, and reproduce the paper's tables.
 
-A run is identified by its resolved config hash (``<runs>/<entry>-<hash>``): an ablation or a
-table row whose config was already trained re-uses the finished run, and its evaluations are
+A run is identified by its resolved config hash and its dataset's fingerprint
+(``<runs>/<entry>-<hash>-d<fingerprint>``): an ablation or a table row whose config was already
+trained on the same data re-uses the finished run, and its evaluations are
 resumable, so re-running a table after an interruption only does what is missing.
 """
 

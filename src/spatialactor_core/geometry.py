@@ -2,6 +2,11 @@
 
 Pixel ``(u, v)`` refers to the pixel centre at ``(u + 0.5, v + 0.5)`` in the continuous image
 plane, the OpenCV convention that ManiSkill's intrinsics follow.
+
+Two camera models share one matrix ``K``: a **pinhole** camera maps camera coordinates
+``(x, y, z)`` to ``K (x/z, y/z, 1)``; an **orthographic** camera (the virtual views) to
+``K (x, y, 1)``, with ``fx, fy`` in pixels per metre. Depth is ``z`` for both. Functions take an
+optional ``orthographic`` mask over the batch dimensions; ``None`` means every camera is pinhole.
 """
 
 from __future__ import annotations
@@ -29,16 +34,21 @@ def unproject_depth(
     depth: Float[Tensor, "*B 1 H W"],
     intrinsics: Float[Tensor, "*B 3 3"],
     cam_to_world: Float[Tensor, "*B 4 4"],
+    orthographic: Bool[Tensor, "*B"] | None = None,
 ) -> Float[Tensor, "*B 3 H W"]:
-    """World coordinates of every pixel: ``[x y z 1]^T = E (d K^-1 [u v 1]^T || 1)``.
+    """World coordinates of every pixel: ``[x y z 1]^T = E (d K^-1 [u v 1]^T || 1)`` (pinhole), or
+    ``E (K^-1 [u v 1]^T with z := d || 1)`` (orthographic).
 
-    Pixels with depth 0 (invalid) map to the camera centre scaled by zero depth, i.e. the camera
-    origin; callers mask them with ``depth > 0``.
+    Pixels with depth 0 (invalid) map to the camera's principal ray at zero depth; callers mask
+    them with ``depth > 0``.
     """
     h, w = depth.shape[-2:]
     grid = pixel_grid(h, w, device=depth.device, dtype=depth.dtype)  # (H, W, 3)
-    rays = torch.einsum("...ij,hwj->...ihw", torch.linalg.inv(intrinsics), grid)  # (*B, 3, H, W)
+    rays = torch.einsum("...ij,hwj->...ihw", torch.linalg.inv(intrinsics), grid)  # (*B, 3, H, W), z = 1
     cam = rays * depth  # (*B, 3, H, W)
+    if orthographic is not None:
+        ortho = torch.cat([rays[..., :2, :, :], depth], dim=-3)  # (*B, 3, H, W)
+        cam = torch.where(orthographic[..., None, None, None], ortho, cam)
     rot, trans = cam_to_world[..., :3, :3], cam_to_world[..., :3, 3]
     return torch.einsum("...ij,...jhw->...ihw", rot, cam) + trans[..., :, None, None]  # (*B, 3, H, W)
 
@@ -56,6 +66,7 @@ def project_points(
     points: Float[Tensor, "*B N 3"],
     intrinsics: Float[Tensor, "*B 3 3"],
     cam_to_world: Float[Tensor, "*B 4 4"],
+    orthographic: Bool[Tensor, "*B"] | None = None,
 ) -> tuple[Float[Tensor, "*B N 2"], Float[Tensor, "*B N"], Bool[Tensor, "*B N"]]:
     """Project world points to continuous pixel coordinates.
 
@@ -67,7 +78,13 @@ def project_points(
     world_to_cam = torch.linalg.inv(cam_to_world)
     cam = torch.einsum("...ij,...nj->...ni", world_to_cam[..., :3, :3], points) + world_to_cam[..., None, :3, 3]
     z = cam[..., 2]  # (*B, N)
-    pix = torch.einsum("...ij,...nj->...ni", intrinsics, cam)  # (*B, N, 3)
     in_front = z > 1e-6
-    uv = pix[..., :2] / z.clamp_min(1e-6)[..., None]  # (*B, N, 2)
+    if orthographic is not None:
+        planar = torch.cat([cam[..., :2], torch.ones_like(cam[..., 2:])], dim=-1)  # (*B, N, 3)
+        cam = torch.where(orthographic[..., None, None], planar, cam)
+        z_div = torch.where(orthographic[..., None], torch.ones_like(z), z)
+    else:
+        z_div = z
+    pix = torch.einsum("...ij,...nj->...ni", intrinsics, cam)  # (*B, N, 3)
+    uv = pix[..., :2] / z_div.clamp_min(1e-6)[..., None]  # (*B, N, 2)
     return uv, z, in_front

@@ -79,7 +79,8 @@ def offline_eval_run(checkpoint: Path, run_dir: Path, data_dir: Path, noise: str
         if cached.get("key") == key:
             return cached
     policy = load_policy(checkpoint, catalog.components, catalog.resolve_weights)
-    result = {"key": key, **keyframe_errors(policy, KeyframeDataset(data_dir), None if noise == "none" else noise)}
+    dataset = KeyframeDataset(data_dir, views=policy.config.model.views)  # the cameras it was trained on
+    result = {"key": key, **keyframe_errors(policy, dataset, None if noise == "none" else noise)}
     atomic_write_text(out, json.dumps(result, indent=2, sort_keys=True))
     return result
 

@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from .build import BuildContext
 from .config.base import SLOTS, PipelineConfig, WeightsRef
-from .geometry import unproject_depth
+from .errors import ObservationError
 from .interfaces import (
     Action,
     ActionHead,
@@ -33,6 +33,7 @@ from .interfaces import (
     SemanticEncoder,
 )
 from .neck import FeatureNeck
+from .render import VirtualViews
 from .registry import ComponentRegistry
 from .transformer import SpatialTransformer
 
@@ -54,7 +55,11 @@ class SpatialActorPolicy(nn.Module):
     """Semantic + geometry encoders, SGM fusion, neck, proprio MLP, position encoding, Spatial
     Transformer and action head, for ``V`` views at once.
 
-    Build it with :func:`build_policy`; the constructor takes already-built modules.
+    With ``model.virtual_views`` the camera observation is first re-rendered into orthographic
+    views (:class:`~spatialactor_core.render.VirtualViews`); with two stages, ``fine`` is a second
+    network of the same kinds that sees the cloud zoomed around this one's point and gives the
+    action (RVT-2's coarse-to-fine). Build it with :func:`build_policy`; the constructor takes
+    already-built modules.
     """
 
     def __init__(
@@ -67,10 +72,14 @@ class SpatialActorPolicy(nn.Module):
         fusion: FusionGate,
         posenc: PositionEncoding,
         head: ActionHead,
+        fine: SpatialActorPolicy | None = None,
+        zoom: float = 1.0,
     ) -> None:
         super().__init__()
         m = config.model
         self.config = config
+        self.views = None if m.virtual_views is None else VirtualViews(m.workspace_bounds, m.virtual_views, m.image_size, zoom)
+        self.fine = fine
         self.semantic, self.geometry, self.depth_expert = semantic, geometry, depth_expert
         self.fusion, self.posenc, self.head = fusion, posenc, head
         self.neck = FeatureNeck(
@@ -103,9 +112,7 @@ class SpatialActorPolicy(nn.Module):
         b, v = obs.batch_size, obs.num_views
         rgb = rearrange(obs.rgb, "b v c h w -> (b v) c h w")  # (B*V, 3, H, W)
         depth = rearrange(obs.depth, "b v c h w -> (b v) c h w")  # (B*V, 1, H, W)
-        intrinsics = rearrange(obs.intrinsics, "b v i j -> (b v) i j")  # (B*V, 3, 3)
-        cam_to_world = rearrange(obs.cam_to_world, "b v i j -> (b v) i j")  # (B*V, 4, 4)
-        xyz = unproject_depth(depth, intrinsics, cam_to_world)  # (B*V, 3, H, W)
+        xyz = rearrange(obs.world_points(), "b v c h w -> (b v) c h w")  # (B*V, 3, H, W)
 
         semantic = self.semantic(rgb)
         geometry = self.geometry(depth, xyz, rgb)
@@ -133,13 +140,75 @@ class SpatialActorPolicy(nn.Module):
         tokens = self.transformer(tokens, text, text_mask, rotary)  # (B, V, L, D)
         return rearrange(tokens, "b v (h w) d -> b v d h w", h=h)  # (B, V, D, h, w)
 
+    def check_observation(self, obs: Observation) -> Observation:
+        """The policy's one input check: :meth:`Observation.validated` (shapes, ranges, camera
+        models; invalid depth set to 0), then the views, image size and proprio size of ``model``.
+
+        Raises:
+            ObservationError: naming the field at fault and the expected shape or range.
+        """
+        obs = obs.validated()
+        m = self.config.model
+        if obs.num_views != len(m.views):
+            raise ObservationError(f"Observation has {obs.num_views} views, model.views has {len(m.views)}: {list(m.views)}")
+        if m.virtual_views is None and obs.image_size != (m.image_size, m.image_size):
+            h, w = obs.image_size
+            raise ObservationError(f"Observation.rgb is {h}x{w}, expected model.image_size {m.image_size}x{m.image_size}")
+        if obs.proprio.shape[1] != m.proprio_dim:
+            raise ObservationError(f"Observation.proprio has size {obs.proprio.shape[1]}, expected model.proprio_dim {m.proprio_dim}")
+        return obs
+
+    def observe(self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None) -> Observation:
+        """What this stage's network sees: the cameras, or the virtual views (zoomed around ``centre``)."""
+        return obs if self.views is None else self.views(obs, centre)
+
+    def stage(
+        self, obs: Observation, target_xyz: Float[Tensor, "B 3"] | None = None, centre: Float[Tensor, "B 3"] | None = None
+    ) -> tuple[HeadOutput, Observation]:
+        """This stage alone on a checked ``obs``: head predictions (``xyz`` in the stage's frame, zoomed
+        around ``centre`` for the second stage) and the views it saw."""
+        seen = self.observe(obs, centre)
+        if centre is not None and target_xyz is not None:
+            target_xyz = self.views.zoom_points(target_xyz, centre)
+        return self.head(self.encode(seen), seen, target_xyz), seen
+
     def forward(self, obs: Observation, target_xyz: Float[Tensor, "B 3"] | None = None) -> HeadOutput:
-        """Raw head predictions; with ``target_xyz`` (training) rotation and flags read features there."""
-        return self.head(self.encode(obs), obs, target_xyz)
+        """Raw head predictions for ``obs`` (checked by :meth:`check_observation` first), of the last
+        stage, ``xyz`` in the robot-base frame; with ``target_xyz`` (training) rotation and flags read
+        features there."""
+        obs = self.check_observation(obs)
+        out, _ = self.stage(obs, target_xyz)
+        if self.fine is None:
+            return out
+        centre = out.xyz if target_xyz is None else target_xyz
+        fine, _ = self.fine.stage(obs, target_xyz, centre)
+        views = self.fine.views
+        xyz = torch.maximum(torch.minimum(views.unzoom(fine.xyz, centre), views.hi), views.lo)  # inside the box
+        return dataclasses.replace(fine, xyz=xyz)
 
     def loss(self, obs: Observation, target: ActionTarget) -> dict[str, Float[Tensor, ""]]:
-        """The head's named losses (``"total"`` included) for a batch and its targets."""
-        return self.head.loss(self(obs, target.xyz), target, obs)
+        """The head's named losses (``"total"`` included) for a batch (checked as in :meth:`forward`)
+        and its targets.
+
+        Two stages: the first contributes its translation loss (``coarse_trans``), the second all of
+        its losses, centred on the target plus uniform ``model.virtual_views.jitter`` per axis.
+        (The first stage's head must have ``trans_weight``; kinds without it are not two-stage yet.)
+        """
+        obs = self.check_observation(obs)
+        out, seen = self.stage(obs, target.xyz)
+        losses = self.head.loss(out, target, seen)
+        if self.fine is None:
+            return losses
+        jitter = self.config.model.virtual_views.jitter
+        centre = target.xyz + (torch.rand_like(target.xyz) * 2 - 1) * jitter  # (B, 3)
+        zoomed = dataclasses.replace(target, xyz=self.fine.views.zoom_points(target.xyz, centre))
+        fine_out, fine_seen = self.fine.stage(obs, target.xyz, centre)
+        fine = self.fine.head.loss(fine_out, zoomed, fine_seen)
+        # The first stage's rotation and flag outputs are unused (RVT-2): weighted 0, so that every
+        # parameter still gets a gradient (DDP requires it).
+        unused = losses["total"] - self.head.cfg.trans_weight * losses["trans"]
+        total = fine["total"] + self.head.cfg.trans_weight * losses["trans"] + 0.0 * unused
+        return {**fine, "coarse_trans": losses["trans"], "total": total}
 
     @torch.no_grad()
     def predict(self, obs: Observation) -> Action:
@@ -147,7 +216,8 @@ class SpatialActorPolicy(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            return self.head.decode(self(obs))
+            head = self.head if self.fine is None else self.fine.head
+            return head.decode(self(obs))
         finally:
             self.train(was_training)
 
@@ -157,7 +227,8 @@ def build_policy(
     registry: ComponentRegistry,
     resolve_weights: Callable[[WeightsRef], Path] | None = None,
 ) -> SpatialActorPolicy:
-    """Build every slot in order (semantic, geometry, depth_expert, fusion, posenc, head) and wire them.
+    """Build every slot in order (semantic, geometry, depth_expert, fusion, posenc, head) and wire them;
+    a second set for the zoomed stage when ``model.virtual_views.stages == 2``.
 
     Each builder sees the feature specs of the slots built before it in ``ctx.specs``.
 
@@ -165,6 +236,16 @@ def build_policy(
         RegistryError: a slot's kind is not registered.
         ValueError: feature specs do not fit together (raised by the builders, naming the slot).
     """
+    fine = None
+    views = cfg.model.virtual_views
+    if views is not None and views.stages == 2:
+        fine = SpatialActorPolicy(cfg, **_build_slots(cfg, registry, resolve_weights), zoom=views.zoom)
+    return SpatialActorPolicy(cfg, **_build_slots(cfg, registry, resolve_weights), fine=fine)
+
+
+def _build_slots(
+    cfg: PipelineConfig, registry: ComponentRegistry, resolve_weights: Callable[[WeightsRef], Path] | None
+) -> dict[str, nn.Module | None]:
     ctx = BuildContext(model=cfg.model, specs={}, resolve_weights=resolve_weights)
     modules: dict[str, nn.Module | None] = {}
     for slot in SLOTS:
@@ -177,4 +258,4 @@ def build_policy(
         specs = getattr(module, "feature_specs", None)
         if specs is not None:
             ctx = dataclasses.replace(ctx, specs={**ctx.specs, slot: dict(specs)})
-    return SpatialActorPolicy(cfg, **modules)
+    return modules

@@ -20,6 +20,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "PluginInfo",
     "PluginLoadReport",
+    "installed_plugin_names",
     "make_plugin_manager",
 ]
 
@@ -73,9 +74,14 @@ def make_plugin_manager(
         The manager and a report of what was loaded, blocked and failed.
 
     Raises:
-        PluginError: a plugin failed to import with ``strict``, two entry points share a name, or a
-            plugin implements a hook that does not exist.
+        PluginError: a blocked name is no plugin's (the available names are listed), a plugin failed
+            to import with ``strict``, two entry points share a name, or a plugin implements a hook
+            that does not exist.
     """
+    available = {*(n for n, _ in BUILTIN_PLUGINS if builtins), *(n for n, _ in extra), *installed_plugin_names()}
+    for name in blocked:
+        if name not in available:
+            raise PluginError(f"--no-plugin {name!r}: no plugin has that name; plugins: {', '.join(sorted(available))}")
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
     report = PluginLoadReport()
@@ -103,6 +109,11 @@ def make_plugin_manager(
     except pluggy.PluginValidationError as exc:
         raise PluginError(f"plugin {exc.plugin!r} implements an unknown hook: {exc}") from None
     return pm, report
+
+
+def installed_plugin_names() -> list[str]:
+    """Names of the ``spatialactor`` entry points of the installed distributions (loaded or not)."""
+    return sorted({ep.name for ep in md.entry_points(group=ENTRY_POINT_GROUP)})
 
 
 def _load_entry_points(pm: pluggy.PluginManager, report: PluginLoadReport, *, strict: bool) -> None:

@@ -49,7 +49,6 @@ class LearnedPolicy:
     def __init__(self, policy: torch.nn.Module, device: str | torch.device = "cpu") -> None:
         self.policy = policy.to(device).eval()
         self.device = torch.device(device)
-        self.views = len(policy.config.model.views)
         self.bounds = policy.config.model.workspace_bounds
         self.on_faces = 0
         """Predicted points so far that lie on a face of the workspace box (evaluation reports them)."""
@@ -58,8 +57,11 @@ class LearnedPolicy:
         """Nothing to reset: the policy is a function of the current observation."""
 
     def act(self, obs: Observation) -> Action:
-        if obs.num_views != self.views:
-            raise ValueError(f"policy expects {self.views} views, observation has {obs.num_views}")
+        """The action for ``obs``, which the policy checks first (``check_observation``).
+
+        Raises:
+            ObservationError: ``obs`` is malformed or does not fit the checkpoint's model config.
+        """
         action = self.policy.predict(obs.to(self.device))
         faces = on_faces(action.xyz.cpu().numpy(), self.bounds)
         if faces.any():

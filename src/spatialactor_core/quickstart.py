@@ -46,8 +46,10 @@ def run_quickstart(
     demos = generate_demos(suite, per_variation, out / "demos", workers=workers)
     print(f"      {demos['episodes']} episodes on disk ({demos['failed_attempts']} failed attempts this run)")
 
-    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.checkpoint_every={max(steps // 3, 1)}",
-            f"eval.suite={suite}", f"eval.episodes={episodes}", f"eval.seeds={list(seeds)}"]  # fmt: skip
+    warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
+    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.warmup_steps={warmup}",
+            f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}", f"eval.episodes={episodes}",
+            f"eval.seeds={list(seeds)}"]  # fmt: skip
     resolved = cat.resolve(ENTRY, preset="tiny", sets=sets)
     print(f"[2/3] training {ENTRY} (preset tiny, {resolved.hash}) for {steps} steps")
     result = train(cat, resolved, data_dir=out / "demos", runs_dir=out / "runs", resume=True)

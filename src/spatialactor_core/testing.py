@@ -129,11 +129,9 @@ def perfect_heatmap(
 ) -> Float[Tensor, "B V H W"]:
     """Heatmap logits of a perfect prediction: a Gaussian (``sigma`` pixels) at the projection of
     ``xyz`` in every view, as the head's loss targets them."""
-    from .geometry import project_points
-
     b, v = obs.batch_size, obs.num_views
     h, w = obs.image_size
-    uv, _, _ = project_points(xyz[:, None, None].expand(b, v, 1, 3).to(obs.cam_to_world), obs.intrinsics, obs.cam_to_world)
+    uv, _, _ = obs.project(xyz[:, None, None].expand(b, v, 1, 3).to(obs.cam_to_world))
     centres = pixel_grid(h, w, dtype=uv.dtype)[..., :2]  # (H, W, 2)
     d2 = ((centres - uv[:, :, 0, None, None]) ** 2).sum(-1)  # (B, V, H, W)
     return -d2 / (2 * sigma**2)

@@ -50,7 +50,7 @@ def test_ablate_dry_run_prints_config_diff_and_equal_entry(capsys):
 
 def test_ablate_with_set_and_preset(capsys):
     code, out, _ = run(capsys, "ablate", "spatialactor", "--disable", "spt", "--preset", "tiny",
-                       "--set", "train.steps=3", "--dry-run")
+                       "--set", "train.steps=3", "--set", "train.warmup_steps=1", "--dry-run")
     doc = yaml.safe_load(out)
     assert code == 0 and doc["config"]["train"]["steps"] == 3 and doc["config"]["pipeline"]["model"]["width"] == 96
 
@@ -64,6 +64,9 @@ def test_ablate_with_set_and_preset(capsys):
         (["registry", "show", "spatialactor", "--set", "fusion.kind=gate"], "unknown kind 'gate'"),
         (["registry", "show", "spatialactor", "--set", "nonsense"], "expected PATH=VALUE"),
         (["fields", "fusion.nope"], "unknown kind 'nope'"),
+        (["registry", "show", "spatialactor", "--set", "train.steps=true"], "train.steps: Input should be a valid integer"),
+        (["registry", "show", "spatialactor", "--set", "train.lr=.inf"], "train.lr: Input should be a finite number"),
+        (["--no-plugin", "clipp", "plugins"], "--no-plugin 'clipp': no plugin has that name; plugins: "),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, needle):

@@ -40,7 +40,7 @@ scales:
   seeded:
     preset: small-trained
     seeds: [3, 4, 5]
-    set: [train.steps=7]
+    set: [train.steps=7, train.warmup_steps=0]
   unseeded:
     preset: small
     set: ["eval.seeds=[0, 1]"]

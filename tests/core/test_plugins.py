@@ -94,3 +94,15 @@ def test_nothing_runs_at_import():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_blocking_a_name_no_plugin_has_lists_the_plugins(capsys):
+    from spatialactor_core.cli import main
+
+    with pytest.raises(PluginError) as exc:
+        Catalog.discover(blocked=["dinoo"])
+    msg = str(exc.value)
+    assert "--no-plugin 'dinoo': no plugin has that name" in msg and "builtins" in msg and "dino" in msg
+    assert main(["--no-plugin", "dinoo", "plugins"]) == 2
+    assert "--no-plugin 'dinoo'" in capsys.readouterr().err
+    assert main(["--no-plugin", "dino", "plugins"]) == 0

@@ -77,7 +77,7 @@ def test_toggles_apply_in_order_and_equal_the_explicit_entry(catalog, tmp_path):
 
 def test_preset_then_sets(catalog, tmp_path):
     cat = cat_for(catalog, write(tmp_path))
-    res = cat.resolve("full", preset="small", sets=["fusion.mid_channels=4", "train.steps=7", "model.heads=2"])
+    res = cat.resolve("full", preset="small", sets=["fusion.mid_channels=4", "train.steps=7", "train.warmup_steps=3", "model.heads=2"])
     p = res.config.pipeline
     assert (p.model.width, p.model.heads, p.fusion.mid_channels) == (48, 2, 4)
     assert res.config.train.steps == 7
@@ -161,3 +161,59 @@ def test_replace_and_tiny_compose(catalog, tmp_path):
         cat.replace(cfg, depth_expert=None)
     with pytest.raises(ConfigError, match="unknown slot"):
         cat.replace(cfg, decoder=None)
+
+
+def test_unknown_kind_under_a_preset_names_preset_and_known_kinds(catalog, tmp_path):
+    root = ROOT.replace("sgm_gate: {mid_channels: 8}", "sgm_gate: {mid_channels: 8}\n      clp: {arch: tiny}")
+    cat = cat_for(catalog, write(tmp_path, root=root))
+    cat.resolve("full")  # the paper preset does not use it
+    with pytest.raises(RegistryError) as exc:
+        cat.resolve("full", preset="small")
+    msg = str(exc.value)
+    assert "preset 'small': kinds: unknown kind(s) 'clp'" in msg and "semantic: clip, dino" in msg and "fusion:" in msg
+
+
+def test_unknown_preset_kind_is_a_warning_while_a_plugin_is_not_loaded(tmp_path):
+    root = ROOT.replace("sgm_gate: {mid_channels: 8}", "sgm_gate: {mid_channels: 8}\n      clp: {arch: tiny}")
+    cat = Catalog.discover(blocked=["dino"], registry_path=write(tmp_path, root=root))
+    with pytest.warns(UserWarning, match="unknown kind\\(s\\) 'clp'.*may be a kind of a plugin not loaded"):
+        cat.resolve("full", preset="small")
+
+
+def test_an_entry_written_twice_names_both_lines(catalog, tmp_path):
+    path = write(tmp_path, "twin: {base: full, paper: {table: t, row: a}}\nother: {base: full}\ntwin: {base: full}\n")
+    lines = [i for i, l in enumerate(path.read_text().splitlines(), 1) if l.strip().startswith("twin:")]
+    with pytest.raises(ConfigError) as exc:
+        cat_for(catalog, path).entries()
+    assert f"registry.yaml:{lines[1]}:" in str(exc.value)
+    assert f"'twin' is written twice, at lines {lines[0]} and {lines[1]}" in str(exc.value)
+
+
+def test_a_key_written_twice_inside_an_entry_is_refused(catalog, tmp_path):
+    path = write(tmp_path, "odd:\n  base: full\n  data: {demos_per_task: 5}\n  data: {demos_per_task: 7}\n")
+    with pytest.raises(ConfigError, match="'data' is written twice"):
+        cat_for(catalog, path).entries()
+
+
+@pytest.mark.parametrize(
+    ("tail", "needle"),
+    [
+        ("tables:\n  view: [full]\n", "table 'view' must be a mapping (name: value), got a list"),
+        ("tables:\n  - view\n", "tables must be a mapping (name: value), got a list"),
+        ("tables:\n  view: {rows: full}\n", "table 'view': rows must be a list of registry entries"),
+        ("presets:\n  - small\n", "presets must be a mapping"),
+        ("scales:\n  smoke: [preset, tiny]\n", "scale 'smoke' must be a mapping"),
+    ],
+)
+def test_a_list_where_a_mapping_belongs_is_a_clear_error(catalog, tmp_path, tail, needle):
+    path = tmp_path / "registry.yaml"
+    path.write_text("schema: 1\nconfigs:\n  full: {pipeline: {}}\n" + tail)
+    with pytest.raises(ConfigError) as exc:
+        cat_for(catalog, path).entries()
+    assert needle in str(exc.value) and "registry.yaml" in str(exc.value)
+
+
+def test_a_preset_kind_that_is_not_a_mapping_is_refused(catalog, tmp_path):
+    cat = cat_for(catalog, write(tmp_path, root=ROOT.replace("sgm_gate: {mid_channels: 8}", "sgm_gate: 8")))
+    with pytest.raises(ConfigError, match="preset 'small': kinds: sgm_gate must be a mapping"):
+        cat.entries()

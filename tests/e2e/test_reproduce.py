@@ -21,7 +21,7 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
                                  "paper_numbers": {"rvt2-baseline": [81.4, 57.0]}}  # fmt: skip
     registry["scales"]["e2e"] = {
         "preset": "tiny", "demos_per_variation": 1, "seeds": [0, 1], "heldout_per_variation": 1,
-        "set": ["data.suite=smoke", "data.demos_per_task=2", "train.steps=2", "train.checkpoint_every=1",
+        "set": ["data.suite=smoke", "data.demos_per_task=2", "train.steps=2", "train.warmup_steps=1", "train.checkpoint_every=1",
                 "eval.suite=smoke", "eval.episodes=1", "eval.max_keyframes=2"],
     }  # fmt: skip
     path = tmp_path / "registry.yaml"

@@ -73,6 +73,10 @@ def test_missing_or_corrupt_files_raise_weights_errors(tmp_path) -> None:
         load_policy_weights(policy, tmp_path)
     save_policy(policy, tmp_path)
     (tmp_path / WEIGHTS_FILE).write_bytes(b"not a safetensors file")
-    with pytest.raises(WeightsError, match="cannot read weights"):
+    with pytest.raises(WeightsError, match=f"{WEIGHTS_FILE}: corrupt or incomplete checkpoint: sha256"):
+        load_policy_weights(policy, tmp_path)
+    meta = json.loads((tmp_path / CONFIG_FILE).read_text())
+    (tmp_path / CONFIG_FILE).write_text(json.dumps({k: v for k, v in meta.items() if k != "sha256"}))
+    with pytest.raises(WeightsError, match="cannot read weights"):  # an older checkpoint: no digest to check
         load_policy_weights(policy, tmp_path)
     assert not list(tmp_path.glob("*.tmp"))

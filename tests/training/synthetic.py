@@ -23,7 +23,9 @@ TASK = "SA-Synthetic-v1"
 
 def write_dataset(root: Path, *, episodes: int = 3, keyframes: int = 2, views: int = 3, size: int = 32,
                   nan_target: bool = False, nan_proprio: bool = False) -> Path:  # fmt: skip
-    """Episodes of ``keyframes`` ray-cast toy scenes each (see ``spatialactor_core.testing.tiny_batch``)."""
+    """Episodes of ``keyframes`` ray-cast toy scenes each (see ``spatialactor_core.testing.tiny_batch``),
+    seen by cameras named ``a``, ``b``, ``c``, ..."""
+    names = [chr(ord("a") + v) for v in range(views)]
     for e in range(episodes):
         obs, target = tiny_batch(B=keyframes, V=views, H=size, seed=100 + e, proprio_dim=17)
         ep = root / "episodes" / TASK / f"v00_i{e:04d}_s{e:06d}"
@@ -47,9 +49,9 @@ def write_dataset(root: Path, *, episodes: int = 3, keyframes: int = 2, views: i
                      ignore_collision=bool(target.ignore_collision[k]))  # fmt: skip
             for k in range(keyframes)
         ]
-        write_keyframes_h5(ep / "keyframes.h5", kfs, frames, list(range(keyframes)), {"task": TASK})
+        write_keyframes_h5(ep / "keyframes.h5", kfs, frames, list(range(keyframes)), {"task": TASK, "views": names})
         meta = {"task": TASK, "variation": 0, "episode_id": f"{TASK}/{ep.name}", "instruction": obs.instruction[0],
-                "num_keyframes": keyframes}  # fmt: skip
+                "num_keyframes": keyframes, "views": names}  # fmt: skip
         (ep / "meta.json").write_text(json.dumps(meta))
     return root
 
@@ -68,6 +70,7 @@ configs:
       head: {kind: heatmap_se3, grid_size: 12, up_hidden: 16, mlp_hidden: 32}
       model: {image_size: 32, views: [a, b, c], width: 48, heads: 2, view_layers: 1, scene_layers: 1,
               ffn_mult: 2, dropout: 0.1, token_stride: 4, neck_width: 32, text_max_length: 24}
+    data: {suite: SA-Synthetic-v1}
     train: {steps: 6, batch_size: 4, lr_reference_batch: 4, lr: 1.0e-3, warmup_steps: 2, checkpoint_every: 3}
 """
 

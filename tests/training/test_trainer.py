@@ -119,7 +119,7 @@ FINETUNE = """
 toy-ft:
   paper: {table: none, row: fine-tune}
   base: toy
-  train: {init_from: "entry:toy", steps: 1, lr: 1.0e-12}
+  train: {init_from: "entry:toy", steps: 1, warmup_steps: 0, lr: 1.0e-12}
 toy-loop-a:
   paper: {table: none, row: cycle}
   base: toy

@@ -200,3 +200,41 @@ def test_render_two_scenes_through_the_sim(tmp_path) -> None:
     render_cache(tmp_path, cfg, progress=False)  # cached: no re-render
     with pytest.raises(ValueError, match="another configuration"):
         render_cache(tmp_path, SceneConfig(suite="SA-PickColorCube-v1", scenes=3), progress=False)
+
+
+def test_the_training_state_is_safetensors_and_a_pickled_or_corrupt_one_is_refused(rgbd, tmp_path) -> None:
+    from safetensors import safe_open
+
+    from spatialactor_depth_anything.pretrain import LEGACY_STATE_FILE, STATE_FILE
+
+    rgb, depth = rgbd
+    cfg = TrainConfig(steps=4, **CFG)
+    train_expert(rgb, depth, tmp_path / "run", cfg, stop_after=1, progress=False)
+    with safe_open(str(tmp_path / "run" / STATE_FILE), framework="pt") as f:
+        assert '"step": 1' in f.metadata()["state"] and any(k.startswith("optimizer/") for k in f.keys())
+    (tmp_path / "run" / STATE_FILE).write_bytes(b"\x08" + b"\0" * 7 + b"not json")
+    with pytest.raises(WeightsError, match=rf"^{tmp_path / 'run' / STATE_FILE}: corrupt training state"):
+        train_expert(rgb, depth, tmp_path / "run", cfg, resume=True, progress=False)
+    legacy = tmp_path / "old" / LEGACY_STATE_FILE
+    legacy.parent.mkdir(parents=True)
+    legacy.write_bytes(b"\x80\x04 a pickle")
+    with pytest.raises(ConfigError, match=rf"^{legacy}: a pickled training state of an older version, not loaded"):
+        train_expert(rgb, depth, tmp_path / "old", cfg, resume=True, progress=False)
+
+
+def test_scene_cache_files_honour_the_umask(tmp_path) -> None:
+    import os
+    import stat
+
+    import numpy as np
+
+    from spatialactor_depth_anything.scenes import _atomic_savez
+
+    before = os.umask(0o022)
+    try:
+        _atomic_savez(tmp_path / "t.npz", {"a": np.arange(3)})
+    finally:
+        os.umask(before)
+    assert stat.S_IMODE((tmp_path / "t.npz").stat().st_mode) == 0o644 and sorted(os.listdir(tmp_path)) == ["t.npz"]
+    with np.load(tmp_path / "t.npz") as z:
+        assert z["a"].tolist() == [0, 1, 2]

@@ -11,7 +11,7 @@ from jaxtyping import Bool, Float
 from torch import Tensor, nn
 
 from spatialactor_core.build import BuildContext
-from spatialactor_core.geometry import pixel_grid, project_points
+from spatialactor_core.geometry import pixel_grid
 from spatialactor_core.interfaces import Action, ActionHead, ActionTarget, HeadOutput, Observation
 from spatialactor_core.rotation import bins_to_euler, euler_to_quat
 
@@ -136,7 +136,7 @@ class HeatmapSE3Head(ActionHead):
         """Features at the projection of ``point`` in every view (zeros outside the image)."""
         b, v = obs.batch_size, obs.num_views
         pts = repeat(point, "b c -> b v 1 c", v=v)  # (B, V, 1, 3)
-        uv, _, in_front = project_points(pts, obs.intrinsics, obs.cam_to_world)  # (B, V, 1, 2)
+        uv, _, in_front = obs.project(pts)  # (B, V, 1, 2)
         grid = rearrange(_normalised(uv, obs.image_size), "b v n c -> (b v) 1 n c")  # (B*V, 1, 1, 2)
         sampled = F.grid_sample(feat, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
         sampled = rearrange(sampled, "(b v) d 1 1 -> b v d", b=b)  # (B, V, D)
@@ -167,7 +167,7 @@ class HeatmapSE3Head(ActionHead):
         triangulated and score ``-inf``.
         """
         b, v = logp.shape[:2]
-        uv, _, in_front = project_points(repeat(pts, "b n c -> b v n c", v=v), obs.intrinsics, obs.cam_to_world)
+        uv, _, in_front = obs.project(repeat(pts, "b n c -> b v n c", v=v))
         grid = rearrange(_normalised(uv, obs.image_size), "b v n c -> (b v) 1 n c")  # (B*V, 1, N, 2)
         flat = rearrange(logp, "b v h w -> (b v) 1 h w")  # (B*V, 1, H, W)
         val = F.grid_sample(flat, grid, align_corners=False, padding_mode="border")  # (B*V, 1, 1, N)
@@ -184,7 +184,7 @@ class HeatmapSE3Head(ActionHead):
         heat = out.heatmap_logits  # (B, V, H, W)
         hw = heat.shape[-2:]
         pts = repeat(target.xyz, "b c -> b v 1 c", v=heat.shape[1])  # (B, V, 1, 3)
-        uv, _, in_front = project_points(pts, obs.intrinsics, obs.cam_to_world)
+        uv, _, in_front = obs.project(pts)
         uv = uv[:, :, 0]  # (B, V, 2)
         seen = _in_frame(uv, in_front[:, :, 0], tuple(hw)).to(heat.dtype)  # (B, V)
         centres = pixel_grid(*hw, device=heat.device, dtype=heat.dtype)[..., :2]  # (H, W, 2)

@@ -10,10 +10,11 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, ClassVar, Literal, get_args
+from typing import Annotated, Any, ClassVar, Literal, get_args
 
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     NonNegativeFloat,
@@ -30,6 +31,7 @@ __all__ = [
     "ActionHeadConfig",
     "ComponentConfig",
     "DepthExpertConfig",
+    "FiniteFloat",
     "FrozenModel",
     "FusionConfig",
     "GeometryEncoderConfig",
@@ -38,12 +40,24 @@ __all__ = [
     "PositionEncodingConfig",
     "SemanticEncoderConfig",
     "Slot",
+    "VirtualViewsConfig",
     "WeightsRef",
     "config_hash",
 ]
 
 Slot = Literal["semantic", "geometry", "depth_expert", "fusion", "posenc", "head"]
 SLOTS: tuple[Slot, ...] = get_args(Slot)
+
+
+def _refuse_bool(value: Any) -> Any:
+    if isinstance(value, bool):  # pydantic would read YAML's true/false as 1.0/0.0
+        raise ValueError("expected a number, got a boolean")
+    return value
+
+
+FiniteFloat = Annotated[float, BeforeValidator(_refuse_bool), Field(allow_inf_nan=False)]
+"""A float that is finite and not a boolean. Strings still parse: YAML 1.1 reads ``1e-3`` as one.
+Integer fields use ``Field(strict=True)`` instead, which refuses booleans, strings and floats."""
 
 
 class FrozenModel(BaseModel):
@@ -124,32 +138,59 @@ SLOT_BASES: dict[Slot, type[ComponentConfig]] = {
 }
 
 
+class VirtualViewsConfig(FrozenModel):
+    """RVT-2's re-rendering: the cropped point cloud of all cameras splatted into orthographic views.
+
+    The views look at a cube around the workspace box (side = its largest extent) and are
+    ``model.image_size`` pixels square. With two stages, a second network sees the cloud re-rendered
+    around the first stage's point, magnified ``zoom`` times, and predicts the final action.
+    """
+
+    views: tuple[Literal["top", "front", "side"], ...] = Field(
+        ("top", "front", "side"), min_length=1, description="Orthographic views, in order."
+    )
+    stages: Literal[1, 2] = Field(1, description="1: one network over the workspace; 2: plus a zoomed second stage.")
+    zoom: float = Field(4.0, gt=1.0, description="Magnification of the second stage around the first stage's point.")
+    jitter: NonNegativeFloat = Field(
+        0.03, description="Training: the second stage is centred on the target plus uniform noise of this size per axis, metres."
+    )
+    splat: int = Field(0, ge=0, le=3, description="Each point also fills this many pixels around its own (z-buffered).")
+
+
 class ModelConfig(FrozenModel):
     """Model-level settings shared by every slot."""
 
-    image_size: PositiveInt = Field(128, description="Square input resolution of every view.")
+    image_size: PositiveInt = Field(128, strict=True, description="Square input resolution of every view.")
     views: tuple[str, ...] = Field(
-        ("front", "left_shoulder", "right_shoulder", "wrist"), description="Camera names, in order."
+        ("front", "left_shoulder", "right_shoulder", "wrist"),
+        min_length=1,
+        description="Camera names, in order: training selects these cameras of the dataset by name and "
+        "evaluation renders them.",
     )
-    width: PositiveInt = Field(512, description="Token width D of the Spatial Transformer.")
-    heads: PositiveInt = Field(8, description="Attention heads.")
-    view_layers: int = Field(4, ge=0, description="View-level self-attention + FFN blocks.")
-    scene_layers: int = Field(4, ge=0, description="Scene-level self-attention + FFN blocks.")
-    ffn_mult: PositiveInt = Field(4, description="FFN hidden width as a multiple of width.")
-    dropout: NonNegativeFloat = Field(0.1, le=1.0, description="Dropout in attention and FFN blocks.")
-    token_stride: PositiveInt = Field(8, description="Stride (w.r.t. the image) of the token grid.")
-    neck_width: PositiveInt = Field(256, description="Channels of the FPN that merges the pyramids.")
-    proprio_dim: PositiveInt = Field(17, description="Size P of the proprioceptive vector.")
-    text_max_length: PositiveInt = Field(77, description="Instruction tokens kept.")
-    workspace_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] = Field(
+    width: PositiveInt = Field(512, strict=True, description="Token width D of the Spatial Transformer.")
+    heads: PositiveInt = Field(8, strict=True, description="Attention heads.")
+    view_layers: int = Field(4, ge=0, strict=True, description="View-level self-attention + FFN blocks.")
+    scene_layers: int = Field(4, ge=0, strict=True, description="Scene-level self-attention + FFN blocks.")
+    ffn_mult: PositiveInt = Field(4, strict=True, description="FFN hidden width as a multiple of width.")
+    dropout: FiniteFloat = Field(0.1, ge=0.0, le=1.0, description="Dropout in attention and FFN blocks.")
+    token_stride: PositiveInt = Field(8, strict=True, description="Stride (w.r.t. the image) of the token grid.")
+    neck_width: PositiveInt = Field(256, strict=True, description="Channels of the FPN that merges the pyramids.")
+    proprio_dim: PositiveInt = Field(17, strict=True, description="Size P of the proprioceptive vector.")
+    text_max_length: PositiveInt = Field(77, strict=True, description="Instruction tokens kept.")
+    workspace_bounds: tuple[tuple[FiniteFloat, FiniteFloat, FiniteFloat], tuple[FiniteFloat, FiniteFloat, FiniteFloat]] = Field(
         DEFAULT_WORKSPACE_BOUNDS,
         description="Axis-aligned (min xyz, max xyz) of the workspace in the robot-base frame (the frame of "
         "observations and targets), metres. Default: the table scenes' workspace seen from the robot base "
         "(spatialactor_core.workspace); training refuses targets outside it.",
     )
+    virtual_views: VirtualViewsConfig | None = Field(
+        None, description="Re-render the cameras' point cloud into orthographic views (RVT-2); None: use the cameras."
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ModelConfig:
+        if len(set(self.views)) != len(self.views):
+            raise ValueError(f"views={list(self.views)} names a camera twice")
         if self.width % self.heads:
             raise ValueError(f"width={self.width} is not divisible by heads={self.heads}")
         lo, hi = self.workspace_bounds

@@ -62,8 +62,9 @@ class RegistryFile:
         """Read and structurally check a registry file.
 
         Raises:
-            ConfigError: the file is missing, is malformed YAML (file and line are named), or has an
-                entry with unknown keys.
+            ConfigError: the file is missing, is malformed YAML (file and line are named), writes a key
+                twice in one mapping (both lines are named), has a section, entry, table, preset or
+                scale that is not a mapping, or an entry with unknown keys.
         """
         try:
             text = path.read_text()
@@ -71,7 +72,7 @@ class RegistryFile:
             raise ConfigError(f"{path}: cannot read registry file: {exc.strerror}") from None
         try:
             node = yaml.compose(text, Loader=yaml.SafeLoader)
-            data = yaml.safe_load(text)
+            data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
         except yaml.MarkedYAMLError as exc:
             mark = exc.problem_mark or exc.context_mark
             where = f"{path}:{mark.line + 1}" if mark else str(path)
@@ -80,10 +81,22 @@ class RegistryFile:
             raise ConfigError(f"{path}: expected a mapping with a 'configs' key")
         if data.get("schema") != SCHEMA_VERSION:
             raise ConfigError(f"{path}: schema must be {SCHEMA_VERSION}, got {data.get('schema')!r}")
-        lines = _entry_lines(node)
+        lines = _key_lines(node)
+        top = lines[""]
+        sections = {key: _mapping(data.get(key), f"{path}:{top[key]}: {key}" if key in top else f"{path}: {key}")
+                    for key in ("configs", "presets", "tables", "scales")}  # fmt: skip
+        for key in ("presets", "tables", "scales"):
+            for name, spec in sections[key].items():
+                sections[key][name] = _mapping(spec, f"{path}:{lines[key].get(str(name), 0)}: {key[:-1]} {name!r}")
+        for name, spec in sections["presets"].items():
+            where = f"{path}:{lines['presets'].get(str(name), 0)}: preset {name!r}"
+            for key in ("model", "data", "train", "eval"):
+                _mapping(spec.get(key), f"{where}: {key}")
+            for kind, value in _mapping(spec.get("kinds"), f"{where}: kinds").items():
+                _mapping(value, f"{where}: kinds: {kind}")
         entries: dict[str, RegistryEntry] = {}
-        for name, raw in (data["configs"] or {}).items():
-            line = lines.get(str(name), 0)
+        for name, raw in sections["configs"].items():
+            line = lines["configs"].get(str(name), 0)
             if not isinstance(raw, dict):
                 raise ConfigError(f"{path}:{line}: entry {name!r} must be a mapping")
             unknown = sorted(set(raw) - ENTRY_KEYS)
@@ -98,17 +111,19 @@ class RegistryFile:
         unknown_top = sorted(set(data) - {"schema", "configs", "presets", "tables", "scales"})
         if unknown_top:
             raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown_top)}")
-        tables = dict(data.get("tables") or {})
+        tables = sections["tables"]
         for table, spec in tables.items():
-            rows = (spec or {}).get("rows", [])
+            rows = spec.get("rows", [])
+            if not isinstance(rows, list):
+                raise ConfigError(f"{path}: table {table!r}: rows must be a list of registry entries, got {rows!r}")
             for row in rows:
                 if row not in entries:
                     raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
-            noises = (spec or {}).get("eval_noise", ["none"])
-            if (spec or {}).get("train_noise", "none") not in ("none", "matched"):
+            noises = spec.get("eval_noise", ["none"])
+            if spec.get("train_noise", "none") not in ("none", "matched"):
                 raise ConfigError(f"{path}: table {table!r}: train_noise must be 'none' (clean-trained runs evaluated "
                                   f"at every level) or 'matched' (one run per level, trained under it)")  # fmt: skip
-            for i, claim in enumerate((spec or {}).get("claims", [])):
+            for i, claim in enumerate(spec.get("claims", [])):
                 where = f"{path}: table {table!r}: claims[{i}]"
                 if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
                     raise ConfigError(f"{where}: needs text, better and than (and noise, default none)")
@@ -117,7 +132,7 @@ class RegistryFile:
                         raise ConfigError(f"{where}: {key}={claim[key]!r} is not a row of the table ({', '.join(rows)})")
                 if claim.get("noise", "none") not in noises:
                     raise ConfigError(f"{where}: noise={claim.get('noise', 'none')!r} is not evaluated (eval_noise: {noises})")
-        return cls(path, entries, dict(data.get("presets") or {}), tables, dict(data.get("scales") or {}))
+        return cls(path, entries, sections["presets"], tables, sections["scales"])
 
     def entry(self, name: str) -> RegistryEntry:
         """Entry ``name``; an unknown name lists the valid ones."""
@@ -262,11 +277,40 @@ def apply_sets(raw: Mapping[str, Any], sets: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def _entry_lines(root: yaml.Node | None) -> dict[str, int]:
-    """1-based line of each entry under ``configs`` in the composed YAML tree."""
-    if not isinstance(root, yaml.MappingNode):
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """The safe loader, refusing a key written twice in one mapping (plain YAML keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        first: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if isinstance(key, (str, int, float, bool)) and key in first:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"{key!r} is written twice, at lines {first[key]} and {line}", key_node.start_mark
+                )
+            first.setdefault(key, line)
+        return super().construct_mapping(node, deep)
+
+
+def _mapping(value: Any, where: str) -> dict[str, Any]:
+    """``value`` as a dict (None: empty); anything else is a ConfigError naming ``where``."""
+    if value is None:
         return {}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a mapping (name: value), got a {type(value).__name__}")
+    return dict(value)
+
+
+def _key_lines(root: yaml.Node | None) -> dict[str, dict[str, int]]:
+    """1-based line of each top-level key (under ``""``) and of each key of a top-level mapping."""
+    out: dict[str, dict[str, int]] = {"": {}, "configs": {}, "presets": {}, "tables": {}, "scales": {}}
+    if not isinstance(root, yaml.MappingNode):
+        return out
     for key, value in root.value:
-        if key.value == "configs" and isinstance(value, yaml.MappingNode):
-            return {k.value: k.start_mark.line + 1 for k, _ in value.value}
-    return {}
+        out[""][key.value] = key.start_mark.line + 1
+        if isinstance(value, yaml.MappingNode):
+            out[key.value] = {k.value: k.start_mark.line + 1 for k, _ in value.value}
+    return out

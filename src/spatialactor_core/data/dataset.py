@@ -9,7 +9,9 @@ that converts live captures, so training and evaluation see identical units and 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +20,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from ..errors import SpatialActorError
+from ..errors import ConfigError, SpatialActorError
 from ..interfaces.types import Observation
 from ..sim.observation import raw_to_observation
 
@@ -46,9 +48,14 @@ class KeyframeDataset(Dataset):
             prefix of a larger one and covers the variations evenly.
         in_memory: keep each episode's arrays (uint8 RGB, int16 depth, as stored) in memory after
             the first read, instead of opening its h5 file for every sample.
+        views: keep only these cameras, in this order, by the names each episode records
+            (``meta.json`` ``views``); default: every view as stored.
 
     Raises:
-        DatasetError: naming the path, when it does not exist or holds no keyframes.
+        DatasetError: naming the path, when it does not exist or holds no keyframes, or when
+            ``views`` is given and an episode records no camera names.
+        ConfigError: ``views`` is empty or names a camera the dataset lacks (``model.views``, the
+            bad names and the available ones are named).
     """
 
     def __init__(
@@ -58,8 +65,11 @@ class KeyframeDataset(Dataset):
         demos_per_task: int | None = None,
         *,
         in_memory: bool = True,
+        views: Sequence[str] | None = None,
     ) -> None:
         self.root = Path(root)
+        if views is not None and not views:
+            raise ConfigError("model.views is empty; name at least one camera of the dataset")
         self.in_memory = in_memory
         self._arrays: dict[Path, dict[str, np.ndarray]] = {}
         if not self.root.is_dir():
@@ -69,6 +79,8 @@ class KeyframeDataset(Dataset):
             key=_episode_order,
         )
         self._items: list[tuple[Path, int, dict[str, Any]]] = []
+        self._views: dict[Path, list[int] | slice] = {}
+        self._episodes: list[tuple[Path, dict[str, Any]]] = []
         taken: dict[str, int] = {}
         for ep in episodes:
             meta = json.loads((ep / "meta.json").read_text())
@@ -79,6 +91,8 @@ class KeyframeDataset(Dataset):
             taken[meta["task"]] = taken.get(meta["task"], 0) + 1
             if not (ep / "keyframes.h5").is_file():
                 raise DatasetError(f"episode {ep} has meta.json but no keyframes.h5")
+            self._views[ep / "keyframes.h5"] = slice(None) if views is None else _view_indices(ep, meta, views)
+            self._episodes.append((ep, meta))
             for k in range(int(meta["num_keyframes"])):
                 self._items.append((ep / "keyframes.h5", k, meta))
         if not self._items:
@@ -92,10 +106,54 @@ class KeyframeDataset(Dataset):
     def episode_ids(self) -> list[str]:
         return sorted({m["episode_id"] for _, _, m in self._items})
 
+    @property
+    def fingerprint(self) -> str:
+        """16 hex digits that change when the selected data does: a sha256 over the manifest's
+        generation fields (format, seed0, camera_rig, exact) and, per episode, its ``meta.json``
+        (id, task, variation, seed, keyframes; timing left out) and the size of its
+        ``keyframes.h5``. Cheap: no h5 bytes are read, and the dataset's path is not part of it."""
+        try:
+            manifest = json.loads((self.root / "manifest.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            manifest = {}
+        manifest = manifest if isinstance(manifest, dict) else {}
+        generation = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        episodes = [
+            [{k: v for k, v in meta.items() if k != "seconds"}, (ep / "keyframes.h5").stat().st_size]
+            for ep, meta in self._episodes
+        ]
+        blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
     @classmethod
-    def for_data(cls, root: str | Path, data: Any) -> KeyframeDataset:
-        """The keyframes a :class:`~spatialactor_core.config.experiment.DataConfig` selects from ``root``."""
-        return cls(root, tasks=list(data.tasks) if data.tasks else None, demos_per_task=data.demos_per_task)
+    def for_data(cls, root: str | Path, data: Any, views: Sequence[str] | None = None) -> KeyframeDataset:
+        """The keyframes a :class:`~spatialactor_core.config.experiment.DataConfig` selects from ``root``:
+        the tasks of ``data.suite`` (or ``data.tasks``, which must belong to it), every one of which
+        the dataset must hold, with the cameras ``views`` (``model.views``).
+
+        Raises:
+            ConfigError: an unknown suite, or ``data.tasks`` outside it. DatasetError: the dataset
+                lacks a selected task (see also :class:`KeyframeDataset`).
+        """
+        from ..sim.suites import suite_task_ids
+
+        try:
+            suite = suite_task_ids(data.suite)
+        except ValueError as exc:
+            raise ConfigError(f"data.suite: {exc}") from None
+        outside = [t for t in data.tasks or () if t not in suite]
+        if outside:
+            raise ConfigError(f"data.tasks {outside} are not tasks of data.suite={data.suite!r}: {', '.join(suite)}")
+        tasks = list(data.tasks) if data.tasks else suite
+        present = sorted({p.parent.parent.name for p in Path(root).glob("episodes/*/*/meta.json")
+                          if not p.parent.name.startswith(".tmp-")})  # fmt: skip
+        missing = [t for t in tasks if t not in present]
+        if present and missing:
+            raise DatasetError(
+                f"dataset {root} has no episodes of {', '.join(missing)} (data.suite={data.suite!r}"
+                f"{', data.tasks' if data.tasks else ''}); it has: {', '.join(present)}"
+            )
+        return cls(root, tasks=tasks, demos_per_task=data.demos_per_task, views=views)
 
     def target_positions(self) -> list[tuple[str, np.ndarray]]:
         """``(task, target_xyz)`` of every keyframe, read without the images."""
@@ -135,9 +193,10 @@ class KeyframeDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         path, k, meta = self._items[i]
+        v = self._views[path]
         with self._episode_arrays(path) as f:
             obs = raw_to_observation(
-                f["rgb"][k], f["depth_mm"][k], f["intrinsics"][k], f["cam_to_world"][k], f["proprio"][k]
+                f["rgb"][k][v], f["depth_mm"][k][v], f["intrinsics"][k][v], f["cam_to_world"][k][v], f["proprio"][k]
             )
             item: dict[str, Any] = dict(obs)
             item.update(
@@ -159,6 +218,17 @@ _FIELDS = (
     "ignore_collision",
 )  # fmt: skip
 """The per-keyframe datasets of ``keyframes.h5`` a sample reads."""
+
+
+def _view_indices(ep: Path, meta: dict[str, Any], views: Sequence[str]) -> list[int]:
+    """Positions of the cameras ``views`` among those episode ``ep`` recorded."""
+    names = meta.get("views")
+    if names is None:
+        raise DatasetError(f"episode {ep}: meta.json records no camera names ('views'), so model.views cannot be selected")
+    missing = [v for v in views if v not in names]
+    if missing:
+        raise ConfigError(f"model.views names camera(s) {missing} that dataset episode {ep} lacks; it has: {list(names)}")
+    return [list(names).index(v) for v in views]
 
 
 def _episode_order(ep: Path) -> tuple[str, int, int, str]:

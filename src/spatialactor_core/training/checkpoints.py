@@ -7,14 +7,18 @@ Layout of a run directory::
 
 A checkpoint directory is written under a temporary name and renamed when complete, and
 ``latest`` is replaced atomically afterwards, so a run killed at any point leaves the previous
-checkpoint intact.
+checkpoint intact. ``config.json`` and ``state.json`` record the sha256 of the two tensor files,
+checked on load. ``latest`` is a hint: :func:`latest_checkpoint` finds the newest complete
+checkpoint without it, and a complete checkpoint is never overwritten.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +26,22 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from ..checkpoint import save_policy
+from ..checkpoint import CONFIG_FILE, WEIGHTS_FILE, file_sha256, save_policy, verify_sha256
 from ..errors import WeightsError
 
-__all__ = ["latest_checkpoint", "load_training_state", "save_training_state"]
+__all__ = [
+    "flatten_optimizer", "latest_checkpoint", "load_training_state", "save_training_state", "unflatten_optimizer",
+]  # fmt: skip
 
 KEEP = 2
+OPTIMIZER_FILE = "optimizer.safetensors"
+STATE_FILE = "state.json"
+_STEP_DIR = re.compile(r"step-(\d{7,})")
 
 
-def _flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+def flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """An optimizer's ``state_dict()`` as ``(tensors, JSON-able meta)``, to store without pickle;
+    :func:`unflatten_optimizer` inverts it exactly."""
     tensors: dict[str, torch.Tensor] = {}
     scalars: dict[str, Any] = {}
     for pid, slots in state["state"].items():
@@ -52,7 +63,8 @@ def _flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], 
     return tensors, {"scalars": scalars, "param_groups": groups}
 
 
-def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+def unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    """The ``state_dict()`` that :func:`flatten_optimizer` split into ``(tensors, meta)``."""
     state: dict[int, dict[str, Any]] = {}
     groups = [dict(g) for g in meta["param_groups"]]
     for key, value in [*tensors.items(), *meta["scalars"].items()]:
@@ -77,18 +89,32 @@ def save_training_state(
     and those of the steps in ``retain``.
 
     The model part is a policy checkpoint (:func:`~spatialactor_core.checkpoint.save_policy`), so
-    every training checkpoint can be evaluated directly.
+    every training checkpoint can be evaluated directly. An incomplete directory of the same step
+    (a crash, a corrupt file) is replaced; a complete one is never overwritten, not even by the
+    same step: a run that reaches a step it already saved was not resumed from its newest
+    checkpoint, and its state may differ from the saved one.
+
+    Raises:
+        WeightsError: a complete checkpoint of ``step`` exists (the directory is named).
     """
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = f"step-{step:07d}"
     final, tmp = root / name, root / f".{name}.tmp"
+    if final.exists() and _complete(final):
+        raise WeightsError(
+            f"{final}: a complete checkpoint of step {step} exists; refusing to overwrite it "
+            "(resume the run from its newest checkpoint, or use another runs directory)"
+        )
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     save_policy(policy, tmp)
-    opt_tensors, opt_meta = _flatten_optimizer(optimizer.state_dict())
-    save_file(opt_tensors, str(tmp / "optimizer.safetensors"))
-    (tmp / "state.json").write_text(json.dumps({**state, "step": step, "optimizer": opt_meta}, indent=1))
+    opt_tensors, opt_meta = flatten_optimizer(optimizer.state_dict())
+    save_file(opt_tensors, str(tmp / OPTIMIZER_FILE))
+    digests = {OPTIMIZER_FILE: file_sha256(tmp / OPTIMIZER_FILE)}
+    (tmp / STATE_FILE).write_text(
+        json.dumps({**state, "step": step, "optimizer": opt_meta, "sha256": digests}, indent=1)
+    )
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -102,13 +128,52 @@ def save_training_state(
     return final
 
 
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint directory of ``run_dir``, or None."""
-    pointer = Path(run_dir) / "checkpoints" / "latest"
-    if not pointer.is_file():
+def _has_files(ckpt: Path) -> bool:
+    return all((ckpt / f).is_file() for f in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE))
+
+
+def _complete(ckpt: Path) -> bool:
+    """All four files are there, the JSON parses and the tensor files match their recorded sha256
+    (checkpoints older than the record: their files exist)."""
+    if not _has_files(ckpt):
+        return False
+    try:
+        for meta_file in (CONFIG_FILE, STATE_FILE):
+            digests = json.loads((ckpt / meta_file).read_text()).get("sha256", {})
+            verify_sha256(ckpt, digests, str(ckpt / meta_file))
+    except (OSError, ValueError, AttributeError, WeightsError):
+        return False
+    return True
+
+
+def _read_pointer(root: Path) -> str | None:
+    """The checkpoint name ``latest`` holds, or None when it is missing or not a checkpoint name."""
+    try:
+        name = (root / "latest").read_text().strip()
+    except (OSError, UnicodeDecodeError):
         return None
-    path = pointer.parent / pointer.read_text().strip()
-    return path if path.is_dir() else None
+    return name if _STEP_DIR.fullmatch(name) else None
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint directory of ``run_dir``, or None.
+
+    ``checkpoints/latest`` names it. It is trusted when its directory holds the four files (loading
+    verifies their sha256); a complete checkpoint of a later step (killed before ``latest`` was
+    replaced) wins over it. When ``latest`` is missing, is not a checkpoint name or names an
+    incomplete directory, the newest complete ``step-*`` directory is taken, with a warning.
+    """
+    root = Path(run_dir) / "checkpoints"
+    named = _read_pointer(root)
+    steps = {int(m[1]): p for p in root.glob("step-*") if (m := _STEP_DIR.fullmatch(p.name)) and p.is_dir()}
+    for _, path in sorted(steps.items(), reverse=True):
+        if path.name == named and _has_files(path):
+            return path
+        if _complete(path):
+            said = f"names {named!r}" if named else "is missing or not a checkpoint name"
+            warnings.warn(f"{root / 'latest'} {said}; using {path.name}, the newest complete checkpoint", stacklevel=2)
+            return path
+    return None
 
 
 def load_training_state(ckpt: Path) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -119,8 +184,9 @@ def load_training_state(ckpt: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         WeightsError: a file is missing or corrupt (the path is named).
     """
     try:
-        opt_tensors = load_file(str(ckpt / "optimizer.safetensors"))
-        state = json.loads((ckpt / "state.json").read_text())
-    except (OSError, SafetensorError, json.JSONDecodeError, ValueError) as exc:
+        state = json.loads((ckpt / STATE_FILE).read_text())
+        verify_sha256(ckpt, state.pop("sha256", {}), str(ckpt / STATE_FILE))
+        opt_tensors = load_file(str(ckpt / OPTIMIZER_FILE))
+    except (OSError, SafetensorError, json.JSONDecodeError, ValueError, AttributeError) as exc:
         raise WeightsError(f"{ckpt}: corrupt or incomplete checkpoint: {exc}") from None
-    return _unflatten_optimizer(opt_tensors, state.pop("optimizer")), state
+    return unflatten_optimizer(opt_tensors, state.pop("optimizer")), state

@@ -47,9 +47,10 @@ class TrainResult:
     reused: bool = False
 
 
-def run_dir_for(runs_dir: Path, resolved: Resolved) -> Path:
-    """``<runs_dir>/<entry>-<config hash>``: one directory per distinct resolved config."""
-    return Path(runs_dir) / f"{resolved.name}-{resolved.hash}"
+def run_dir_for(runs_dir: Path, resolved: Resolved, data_fingerprint: str) -> Path:
+    """``<runs_dir>/<entry>-<config hash>-d<data fingerprint>``: one directory per distinct resolved
+    config and dataset (:attr:`~spatialactor_core.data.dataset.KeyframeDataset.fingerprint`)."""
+    return Path(runs_dir) / f"{resolved.name}-{resolved.hash}-d{data_fingerprint[:8]}"
 
 
 def _step_generator(seed: int, step: int) -> torch.Generator:
@@ -98,11 +99,12 @@ def train(
     ``milestones``: steps that are also checkpointed and whose checkpoints are never pruned
     (``<run_dir>/checkpoints/step-NNNNNNN``), for learning curves.
 
-    A run directory that already holds a finished run of the same config is re-used as it is; one
-    that holds an unfinished run needs ``resume=True`` (nothing is ever overwritten).
+    A run directory that already holds a finished run of the same config and data is re-used as it
+    is; one that holds an unfinished run needs ``resume=True`` (nothing is ever overwritten).
 
     Raises:
-        ConfigError: an existing run without ``resume``, or a config hash that differs on resume.
+        ConfigError: an existing run without ``resume``, or a config hash or dataset fingerprint
+            that differs from the run's.
         TrainingError: a non-finite loss (the step and the loss terms are named).
         DatasetError: a missing or empty dataset.
     """
@@ -117,7 +119,9 @@ def train(
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     if world > 1 and dev.type == "cuda":
         dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    run_dir = run_dir_for(runs_dir, resolved)
+    dataset = KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views)
+    fingerprint = dataset.fingerprint
+    run_dir = run_dir_for(runs_dir, resolved, fingerprint)
     ckpt = latest_checkpoint(run_dir)
     start_step, state = 0, {}
     if ckpt is not None:
@@ -125,6 +129,11 @@ def train(
         if state.get("config_hash") != resolved.hash:
             raise ConfigError(
                 f"{run_dir}: checkpoint has config hash {state.get('config_hash')}, this config is {resolved.hash}"
+            )
+        if state.get("data_fingerprint", fingerprint) != fingerprint:
+            raise ConfigError(
+                f"{run_dir}: trained on the dataset {state.get('data_dir')} (fingerprint {state['data_fingerprint']}), "
+                f"not on {data_dir} (fingerprint {fingerprint}); pass the run's --data, or use another --runs"
             )
         if state["step"] >= tcfg.steps:
             return TrainResult(run_dir, ckpt, state["step"], state.get("losses", []), state.get("mlflow_run_id"), True)
@@ -138,7 +147,6 @@ def train(
             catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, tracking_uri=tracking_uri, device=device,
             progress=progress, chain=(*_init_chain, resolved.name),
         )  # fmt: skip
-    dataset = KeyframeDataset.for_data(data_dir, cfg.data)
     check_targets_inside(
         dataset.target_positions(), cfg.pipeline.model.workspace_bounds, recorded=dataset.recorded_workspaces()
     )
@@ -238,7 +246,8 @@ def train(
                     run_dir, step + 1, policy, optimizer,
                     {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
                      "mlflow_run_id": tracker.run_id, "experiment": cfg.model_dump(mode="json"),
-                     "pipeline_hash": config_hash(cfg.pipeline), "world_size": world, "augmentation": aug_counts},
+                     "pipeline_hash": config_hash(cfg.pipeline), "world_size": world, "augmentation": aug_counts,
+                     "data_fingerprint": fingerprint, "data_dir": str(data_dir)},
                     retain=frozenset(milestones),
                 )  # fmt: skip
                 last_ckpt_time = time.monotonic()

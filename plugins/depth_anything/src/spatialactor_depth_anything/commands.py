@@ -74,10 +74,11 @@ def run_pretrain(args: argparse.Namespace) -> int:
         tasks = suite_task_ids(args.suite)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    from .pretrain import STATE_FILE, TrainConfig
+    from .pretrain import STATE_FILE, TrainConfig, refuse_pickled_state
 
     cfg = TrainConfig(variant=args.variant, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
     out: Path = args.out
+    refuse_pickled_state(out)
     if not args.resume and ((out / STATE_FILE).exists() or (out / "expert_card.json").exists()):
         raise ConfigError(f"{out} already holds a pretraining run: pass --resume to continue it, or use another --out")
     from spatialactor_core.sim.cameras import DEFAULT_CAMERAS

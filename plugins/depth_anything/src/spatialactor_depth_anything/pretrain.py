@@ -7,9 +7,11 @@ positive and the log losses of :mod:`.losses` apply. It is trained with
 ``si_log_loss + grad_weight * gradient_matching_loss`` on random crops (resized to ``input_size``,
 a multiple of the patch) with horizontal flips, AdamW, linear warm-up and cosine decay.
 
-Resuming: the batch of step ``t`` depends only on ``(seed, t)``, and ``train/state.pt`` (model,
-optimizer, schedule, step, loss history) is written atomically every ``checkpoint_seconds`` and on
-interruption (Ctrl-C or SIGTERM; a SIGKILL loses the steps since the last save). A killed run
+Resuming: the batch of step ``t`` depends only on ``(seed, t)``, and ``train/state.safetensors``
+(model and optimizer tensors; config, schedule, step, loss history and the optimizer's other
+entries as JSON in its header, so that no pickle is ever loaded) is written atomically every
+``checkpoint_seconds`` and on interruption (Ctrl-C or SIGTERM; a SIGKILL loses the steps since the
+last save). A killed run
 restarted with ``resume=True`` continues at the saved step and reaches the same weights as an
 uninterrupted one. The final model is written with ``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is a
 ``depth_anything_v2`` expert checkpoint (``weights: {name: ..., path: DIR}``).
@@ -19,9 +21,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -32,13 +32,18 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from jaxtyping import Float, UInt8
-from spatialactor_core.errors import ConfigError
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+from spatialactor_core.atomic import atomic_write
+from spatialactor_core.errors import ConfigError, WeightsError
+from spatialactor_core.training.checkpoints import flatten_optimizer, unflatten_optimizer
 from torch import Tensor
 
 from .config import DA_VARIANTS
 from .losses import depth_errors, depth_loss
 
 __all__ = [
+    "LEGACY_STATE_FILE",
     "STATE_FILE",
     "TrainConfig",
     "build_depth_model",
@@ -48,7 +53,8 @@ __all__ = [
     "write_card",
 ]
 
-STATE_FILE = "train/state.pt"
+STATE_FILE = "train/state.safetensors"
+LEGACY_STATE_FILE = "train/state.pt"  # pickled by older versions: refused, never loaded
 
 
 @dataclass(frozen=True)
@@ -152,16 +158,45 @@ def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
     return f
 
 
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+def _save_state(path: Path, model: Any, opt: Any, sched: Any, meta: dict[str, Any]) -> None:
+    """Write the training state atomically: tensors under ``model/`` and ``optimizer/``, the rest
+    as JSON in the ``state`` metadata entry."""
+    opt_tensors, opt_meta = flatten_optimizer(opt.state_dict())
+    tensors = {f"model/{k}": v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    tensors.update({f"optimizer/{k}": v for k, v in opt_tensors.items()})
+    header = json.dumps({**meta, "optimizer": opt_meta, "scheduler": sched.state_dict()})
+    atomic_write(path, lambda p: save_file(tensors, str(p), metadata={"state": header}))
+
+
+def _load_state(path: Path) -> tuple[dict[str, Tensor], dict[str, Any], dict[str, Any]]:
+    """``(model state dict, optimizer state dict, the rest)`` of a state written by :func:`_save_state`.
+
+    Raises:
+        WeightsError: the file is unreadable or not such a state (the path is named).
+    """
     try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with safe_open(str(path), framework="pt") as f:
+            meta = json.loads((f.metadata() or {})["state"])
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        model = {k.removeprefix("model/"): v for k, v in tensors.items() if k.startswith("model/")}
+        opt = {k.removeprefix("optimizer/"): v for k, v in tensors.items() if k.startswith("optimizer/")}
+        return model, unflatten_optimizer(opt, meta.pop("optimizer")), meta
+    except (OSError, SafetensorError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise WeightsError(f"{path}: corrupt training state ({type(exc).__name__}: {exc}); use another --out") from None
+
+
+def refuse_pickled_state(out_dir: str | Path) -> None:
+    """Raise when ``out_dir`` holds an older version's pickled ``train/state.pt``, which is never loaded.
+
+    Raises:
+        ConfigError: naming the file.
+    """
+    legacy = Path(out_dir) / LEGACY_STATE_FILE
+    if legacy.exists():
+        raise ConfigError(
+            f"{legacy}: a pickled training state of an older version, not loaded (unpickling can run code); "
+            "delete it to train again from step 0, or use another --out"
+        )
 
 
 def evaluate_depth(
@@ -198,11 +233,11 @@ def train_expert(
     Args:
         rgb: ``(N, H, W, 3)`` uint8 images.
         depth: ``(N, H, W)`` clean depth in metres (0 = invalid).
-        out_dir: output directory: the transformers checkpoint and ``train/state.pt``.
+        out_dir: output directory: the transformers checkpoint and ``train/state.safetensors``.
         cfg: hyper-parameters.
         train_index: images to train on (default: all).
         val_index: images for the validation metrics at the end (default: none).
-        resume: continue from ``train/state.pt``; without it an existing state is an error.
+        resume: continue from ``train/state.safetensors``; without it an existing state is an error.
         stop_after: return after this many new steps, checkpointed, without saving the final model
             (simulates an interruption; tests).
         progress: tqdm bar.
@@ -211,12 +246,15 @@ def train_expert(
         ``step`` (reached), ``done``, ``history`` (per-step losses), ``val`` metrics, ``model``, ``seconds``.
 
     Raises:
-        ConfigError: a state exists without ``resume``, or it was written with another config.
+        ConfigError: a state exists without ``resume``, it was written with another config, or
+            ``out_dir`` holds an older version's pickled ``train/state.pt``.
+        WeightsError: the state file is corrupt.
     """
     from tqdm import tqdm
 
     out = Path(out_dir)
     state_path = out / STATE_FILE
+    refuse_pickled_state(out)
     train_index = torch.arange(len(rgb)) if train_index is None else train_index
     val_index = torch.zeros(0, dtype=torch.long) if val_index is None else val_index
     torch.manual_seed(cfg.seed)
@@ -227,23 +265,21 @@ def train_expert(
     if state_path.exists():
         if not resume:
             raise ConfigError(f"{state_path} exists: pass --resume to continue that run, or use another --out")
-        state = torch.load(state_path, map_location="cpu", weights_only=False)
+        model_state, opt_state, state = _load_state(state_path)
         diff = {k: (v, asdict(cfg).get(k)) for k, v in state["config"].items() if asdict(cfg).get(k) != v}
         diff.pop("checkpoint_seconds", None)
         if diff:
             shown = ", ".join(f"{k}={a!r} (saved) vs {b!r} (now)" for k, (a, b) in diff.items())
             raise ConfigError(f"{state_path} was trained with another config: {shown}; use another --out")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
+        model.load_state_dict(model_state)
+        opt.load_state_dict(opt_state)
         sched.load_state_dict(state["scheduler"])
         step, history, seconds = state["step"], state["history"], state["seconds"]
 
     def save_state() -> None:
-        _atomic_torch_save(
-            {"config": asdict(cfg), "model": model.state_dict(), "optimizer": opt.state_dict(),
-             "scheduler": sched.state_dict(), "step": step, "history": history,
-             "seconds": seconds + time.perf_counter() - t_start},
-            state_path,
+        _save_state(
+            state_path, model, opt, sched,
+            {"config": asdict(cfg), "step": step, "history": history, "seconds": seconds + time.perf_counter() - t_start},
         )  # fmt: skip
 
     def on_term(signum: int, frame: Any) -> None:

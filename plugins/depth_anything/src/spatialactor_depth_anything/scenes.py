@@ -25,13 +25,12 @@ skips tasks already rendered and refuses a cache of another configuration.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from spatialactor_core.atomic import atomic_write, atomic_write_text
 
 __all__ = [
     "SceneConfig",
@@ -173,14 +172,11 @@ def render_task(task_id: str, cfg: SceneConfig, progress: Any = None) -> dict[st
 
 
 def _atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:  # a file object: np.savez would add ".npz" to a path
+            np.savez_compressed(f, **arrays)
+
+    atomic_write(path, write)
 
 
 def render_cache(cache_dir: str | Path, cfg: SceneConfig, *, progress: bool = True) -> dict[str, Any]:
@@ -204,11 +200,8 @@ def render_cache(cache_dir: str | Path, cfg: SceneConfig, *, progress: bool = Tr
         if old.get("config") != manifest["config"]:
             raise ValueError(f"{root} holds renders of another configuration {old.get('config')}; use another cache")
     else:
-        fd, tmp = tempfile.mkstemp(dir=root, suffix=".json")
-        with os.fdopen(fd, "w") as f:
-            json.dump(manifest, f, indent=1)
-        os.replace(tmp, mpath)
-    for stale in root.glob(".*.npz"):  # a render killed while writing its file
+        atomic_write_text(mpath, json.dumps(manifest, indent=1))
+    for stale in root.glob(".*.npz.*.tmp"):  # a render killed while writing its file
         stale.unlink(missing_ok=True)
     todo = [t for t in tasks if not (root / f"{t}.npz").exists()]
     bar = tqdm(total=len(todo) * cfg.scenes, desc="render scenes", unit="scene", disable=not progress)

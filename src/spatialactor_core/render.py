@@ -1,0 +1,210 @@
+"""Orthographic virtual views of the workspace point cloud (RVT-2's re-rendering), in plain torch.
+
+Every camera's valid pixels are unprojected to the robot-base frame, cropped to the workspace box,
+and splatted into orthographic ``top``, ``front`` and ``side`` views of the cube around the box
+(side = the box's largest extent, so one metre per ``image_size`` pixels for the table scenes).
+Each virtual pixel keeps the nearest point (a z-buffer by ``scatter_reduce``) and carries its RGB,
+its depth from the view's near plane and its exact world point.
+
+Why ``scatter_reduce``: the renderer must run on the CPU without a compiler, inside autograd-free
+data preparation, on any torch build. pytorch3d's rasteriser would add a CUDA-oriented build
+dependency for what is one scatter-min and one gather here.
+
+The views move with nothing: a scene motion applied to the real cameras (the SE(3) augmentation)
+moves the cloud, and the moved cloud is rendered again. Points that depth noise pushes out of the
+box are dropped by the crop, exactly as the paper's protocol defines noise on the cloud.
+
+The second stage (:meth:`VirtualViews.forward` with ``centre``) maps the cloud by the similarity
+``p -> c + zoom (p - centre)`` (``c`` the box centre) before rendering the same views, so a
+zoomed stage works in the same frame conventions as the first; :meth:`VirtualViews.unzoom` maps a
+point back. Rotations are unchanged by the similarity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+from einops import rearrange
+from jaxtyping import Bool, Float
+from torch import Tensor, nn
+
+from .config.base import VirtualViewsConfig
+from .errors import SpatialActorError
+from .interfaces.types import Observation
+
+__all__ = ["VIEW_AXES", "EmptyCloudError", "VirtualViews", "ortho_cameras", "render_points"]
+
+# Camera axes in the robot-base frame (OpenCV: x right, y down, z forward = viewing direction).
+VIEW_AXES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]] = {
+    "top": ((0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, -1.0)),  # looks down; away from the robot is up
+    "front": ((0.0, 1.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, 0.0)),  # faces the robot across the table
+    "side": ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),  # looks along +y
+}
+NEAR = 0.05  # metres between a view's camera plane and the cube's face (depth 0 stays "invalid")
+
+
+class EmptyCloudError(SpatialActorError, ValueError):
+    """No valid point of an observation lies inside the workspace box."""
+
+
+def ortho_cameras(
+    views: tuple[str, ...], centre: Float[Tensor, "3"], side: float, size: int
+) -> tuple[Float[Tensor, "V 3 3"], Float[Tensor, "V 4 4"]]:
+    """``K`` (pixels per metre) and ``cam_to_world`` of orthographic views of a cube.
+
+    The cube has edge ``side`` and centre ``centre``; each view's image spans it exactly, and its
+    camera plane sits :data:`NEAR` metres outside the cube's face, so depths lie in
+    ``[NEAR, NEAR + side]``.
+    """
+    scale = size / side
+    k = torch.tensor([[scale, 0.0, size / 2], [0.0, scale, size / 2], [0.0, 0.0, 1.0]])
+    mats = []
+    for name in views:
+        rot = torch.tensor(VIEW_AXES[name]).T  # columns: camera x, y, z in the world
+        pose = torch.eye(4)
+        pose[:3, :3] = rot
+        pose[:3, 3] = centre - rot[:, 2] * (side / 2 + NEAR)
+        mats.append(pose)
+    return k.expand(len(views), 3, 3).clone(), torch.stack(mats)
+
+
+def render_points(
+    points: Float[Tensor, "B N 3"],
+    colours: Float[Tensor, "B N 3"],
+    valid: Bool[Tensor, "B N"],
+    intrinsics: Float[Tensor, "V 3 3"],
+    cam_to_world: Float[Tensor, "V 4 4"],
+    size: int,
+    splat: int = 0,
+) -> tuple[Float[Tensor, "B V 3 S S"], Float[Tensor, "B V 1 S S"], Float[Tensor, "B V 3 S S"]]:
+    """Z-buffered splatting of points into orthographic views.
+
+    Each valid point lands on the pixel that contains its projection (and, with ``splat = k``, the
+    ``(2k + 1)^2`` pixels around it); a pixel keeps its nearest point. Empty pixels get depth 0,
+    RGB 0 and point 0.
+
+    Returns:
+        ``(rgb, depth, xyz)`` per view: the winning point's colour, its depth along the view, and
+        the point itself.
+    """
+    b = points.shape[0]
+    v = cam_to_world.shape[0]
+    dev, dt = points.device, points.dtype
+    sample, which = valid.nonzero(as_tuple=True)  # (M,) each: only valid points are projected
+    pts, cols = points[sample, which], colours[sample, which]  # (M, 3)
+    k, pose = intrinsics.to(points), cam_to_world.to(points)
+    cam = torch.einsum("vji,vmj->vmi", pose[:, :3, :3], pts[None] - pose[:, None, :3, 3])  # (V, M, 3) = R^T (p - o)
+    u = cam[..., 0] * k[:, None, 0, 0] + k[:, None, 0, 2]  # (V, M)
+    w = cam[..., 1] * k[:, None, 1, 1] + k[:, None, 1, 2]
+    z = cam[..., 2]
+    px, py = u.floor().long(), w.floor().long()
+    base = (sample[None] * v + torch.arange(v, device=dev)[:, None]) * size * size  # (V, M)
+    ids = torch.arange(pts.shape[0], device=dev).expand(v, -1)  # (V, M)
+    idx_all, z_all, id_all = [], [], []
+    for dy in range(-splat, splat + 1):
+        for dx in range(-splat, splat + 1):
+            qx, qy = px + dx, py + dy
+            ok = (z > 0) & (qx >= 0) & (qx < size) & (qy >= 0) & (qy < size)  # (V, M)
+            idx_all.append((base + qy * size + qx)[ok])
+            z_all.append(z[ok])
+            id_all.append(ids[ok])
+    idx, zs, owner_ids = torch.cat(idx_all), torch.cat(z_all), torch.cat(id_all)
+    pixels = b * v * size * size
+    zbuf = torch.full((pixels,), float("inf"), device=dev, dtype=dt).scatter_reduce_(0, idx, zs, "amin")
+    win = zs == zbuf[idx]
+    owner = torch.full((pixels,), -1, device=dev, dtype=torch.long).scatter_reduce_(
+        0, idx[win], owner_ids[win], "amax"
+    )
+    hit = owner >= 0
+    src = owner.clamp_min(0)
+    zero = torch.zeros((), device=dev, dtype=dt)
+    if pts.shape[0] == 0:  # nothing to gather from
+        pts, cols = torch.zeros(1, 3, device=dev, dtype=dt), torch.zeros(1, 3, device=dev, dtype=dt)
+    rgb = torch.where(hit[:, None], cols[src], zero)
+    xyz = torch.where(hit[:, None], pts[src], zero)
+    depth = torch.where(hit, zbuf, zero)
+    shape = dict(b=b, v=v, h=size, w=size)
+    return (
+        rearrange(rgb, "(b v h w) c -> b v c h w", **shape),
+        rearrange(depth, "(b v h w) -> b v 1 h w", **shape),
+        rearrange(xyz, "(b v h w) c -> b v c h w", **shape),
+    )
+
+
+class VirtualViews(nn.Module):
+    """Observation of real cameras -> observation of orthographic virtual views.
+
+    Args:
+        bounds: the workspace box ``(min xyz, max xyz)``, robot-base frame; points outside are cropped.
+        cfg: which views, splat size.
+        image_size: pixels per side of every view.
+        zoom: magnification about a given centre (the second stage); 1 for the first stage.
+    """
+
+    def __init__(
+        self,
+        bounds: tuple[tuple[float, float, float], tuple[float, float, float]],
+        cfg: VirtualViewsConfig,
+        image_size: int,
+        zoom: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.cfg, self.size, self.zoom = cfg, image_size, zoom
+        lo, hi = torch.tensor(bounds[0]), torch.tensor(bounds[1])
+        self.side = float((hi - lo).max())
+        k, pose = ortho_cameras(cfg.views, (lo + hi) / 2, self.side, image_size)
+        self.register_buffer("lo", lo, persistent=False)
+        self.register_buffer("hi", hi, persistent=False)
+        self.register_buffer("intrinsics", k, persistent=False)
+        self.register_buffer("cam_to_world", pose, persistent=False)
+
+    @property
+    def centre(self) -> Float[Tensor, "3"]:
+        return (self.lo + self.hi) / 2
+
+    def zoom_points(self, xyz: Float[Tensor, "B *N 3"], centre: Float[Tensor, "B 3"]) -> Float[Tensor, "B *N 3"]:
+        """World points -> the zoomed frame around ``centre`` (identity for the first stage)."""
+        shape = (xyz.shape[0],) + (1,) * (xyz.dim() - 2) + (3,)
+        return self.centre + self.zoom * (xyz - centre.view(shape))
+
+    def unzoom(self, xyz: Float[Tensor, "B 3"], centre: Float[Tensor, "B 3"]) -> Float[Tensor, "B 3"]:
+        """Inverse of :meth:`zoom_points`."""
+        return centre + (xyz - self.centre) / self.zoom
+
+    def forward(self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None) -> Observation:
+        """Render ``obs``'s cloud; with ``centre``, zoomed ``self.zoom`` times around it.
+
+        Raises:
+            EmptyCloudError: a sample has no valid point inside the workspace box (a zoomed view
+                may be empty: it is rendered black).
+        """
+        b = obs.batch_size
+        xyz = rearrange(obs.world_points(), "b v c h w -> b (v h w) c")  # (B, N, 3)
+        rgb = rearrange(obs.rgb, "b v c h w -> b (v h w) c")  # (B, N, 3)
+        valid = rearrange(obs.depth > 0, "b v 1 h w -> b (v h w)")  # (B, N)
+        valid = valid & ((xyz >= self.lo) & (xyz <= self.hi)).all(dim=-1)
+        if centre is not None:
+            xyz = self.zoom_points(xyz, centre)
+            half = self.side / 2
+            valid = valid & ((xyz - self.centre).abs() <= half).all(dim=-1)
+        empty = ~valid.any(dim=1)
+        if centre is None and empty.any():  # a zoomed view may be empty: the first stage's point was off
+            raise EmptyCloudError(
+                f"virtual views: sample(s) {empty.nonzero().flatten().tolist()} of the batch have no valid depth "
+                f"point inside the workspace box {self.lo.tolist()} .. {self.hi.tolist()}; check the depth maps "
+                "and cameras"
+            )
+        out_rgb, depth, points = render_points(
+            xyz, rgb, valid, self.intrinsics, self.cam_to_world, self.size, self.cfg.splat
+        )
+        v = len(self.cfg.views)
+        return replace(
+            obs,
+            rgb=out_rgb,
+            depth=depth,
+            points=points,
+            intrinsics=self.intrinsics.expand(b, v, 3, 3),
+            cam_to_world=self.cam_to_world.expand(b, v, 4, 4),
+            orthographic=torch.ones(b, v, dtype=torch.bool, device=out_rgb.device),
+        )
