@@ -5,9 +5,11 @@ schema: 1
 
 presets:
   # `paper` is the entries as written (the reference sizes). `tiny` keeps every kind and shrinks it
-  # to what trains on 2 CPU cores: 4 views of 128x128, a few million trainable parameters.
+  # to what trains on 2 CPU cores: 4 views of 128x128, a few million trainable parameters. A kind
+  # `kinds:` does not list (a plugin's) takes the settings its own tiny() sets (`unlisted_kinds`).
   tiny:
     model: {width: 96, heads: 4, view_layers: 2, scene_layers: 2, ffn_mult: 2, neck_width: 48, dropout: 0.0}
+    unlisted_kinds: tiny
     kinds:
       clip: {arch: tiny}
       dino: {variant: tiny}

@@ -1,7 +1,7 @@
 """Policy checkpoints: ``model.safetensors`` (the state dict) + ``config.json`` (the resolved
-pipeline config, its hash and the sha256 of the weights file), each written atomically (temporary
-file, then ``os.replace``). Loading verifies the sha256; checkpoints written before it was recorded
-load unchecked."""
+pipeline config, its hash, the sha256 of the weights file and the distribution that provided each
+slot's kind), each written atomically (temporary file, then ``os.replace``). Loading verifies the
+sha256; checkpoints written before it was recorded load unchecked."""
 
 from __future__ import annotations
 
@@ -16,15 +16,17 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from .atomic import atomic_write
-from .config.base import PipelineConfig, WeightsRef, config_hash
-from .errors import WeightsError
+from .config.base import SLOTS, PipelineConfig, WeightsRef, config_hash
+from .errors import RegistryError, WeightsError
 from .pipeline import SpatialActorPolicy, build_policy
+from .plugins import distribution_of_module
 from .registry import ComponentRegistry
 
 __all__ = [
     "CONFIG_FILE",
     "WEIGHTS_FILE",
     "file_sha256",
+    "kind_providers",
     "load_policy",
     "load_policy_weights",
     "read_checkpoint_config",
@@ -83,13 +85,41 @@ def save_policy(policy: SpatialActorPolicy, directory: str | Path) -> Path:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in policy.state_dict().items()}
-    meta = {"config_hash": config_hash(policy.config), "pipeline": policy.config.model_dump(mode="json")}
+    meta = {"config_hash": config_hash(policy.config), "pipeline": policy.config.model_dump(mode="json"),
+            "providers": kind_providers(policy.config)}  # fmt: skip
     atomic_write(
         directory / WEIGHTS_FILE, lambda p: save_file(tensors, str(p), metadata={"config_hash": meta["config_hash"]})
     )
     meta["sha256"] = {WEIGHTS_FILE: file_sha256(directory / WEIGHTS_FILE)}
     atomic_write(directory / CONFIG_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n"))
     return directory
+
+
+def kind_providers(cfg: PipelineConfig) -> dict[str, dict[str, str | None]]:
+    """Per filled slot: its kind and the distribution (and version) whose config class defines it."""
+    out: dict[str, dict[str, str | None]] = {}
+    for slot, slot_cfg in cfg.slots().items():
+        if slot_cfg is not None:
+            dist, version = distribution_of_module(type(slot_cfg).__module__) or (None, None)
+            out[slot] = {"kind": slot_cfg.kind, "distribution": dist, "version": version}
+    return out
+
+
+def _missing_kinds(directory: Path, raw: dict[str, Any], registry: ComponentRegistry) -> str:
+    """What the checkpoint needs that no loaded plugin provides, and who provided it when it was saved."""
+    try:
+        providers = json.loads((directory / CONFIG_FILE).read_text()).get("providers") or {}
+    except (OSError, json.JSONDecodeError, AttributeError):
+        providers = {}
+    parts = []
+    for slot, slot_cfg in raw.items():
+        kind = slot_cfg.get("kind") if isinstance(slot_cfg, dict) else None
+        if kind is not None and slot in SLOTS and kind not in registry.kinds(slot):
+            saved = providers.get(slot) or {}
+            by = (f"distribution {saved['distribution']!r} {saved.get('version') or ''}".rstrip()
+                  if saved.get("distribution") else "a plugin the checkpoint does not record")  # fmt: skip
+            parts.append(f"{slot} kind {kind!r} was provided by {by} when it was saved")
+    return "; ".join(parts)
 
 
 def read_checkpoint_config(directory: str | Path) -> tuple[dict[str, Any], str]:
@@ -174,9 +204,16 @@ def load_policy(
 
     Raises:
         WeightsError: as :func:`load_policy_weights`, or the recorded hash does not match the config.
+        RegistryError: a kind of the checkpoint is not registered; names the distribution that
+            provided it when the checkpoint was saved.
     """
     raw, saved_hash = read_checkpoint_config(directory)
-    cfg = PipelineConfig.model_validate(raw, context={"registry": registry})
+    try:
+        cfg = PipelineConfig.model_validate(raw, context={"registry": registry})
+    except RegistryError as exc:
+        missing = _missing_kinds(Path(directory), raw, registry)
+        hint = f"; {missing}: install it (or stop blocking its plugin)" if missing else ""
+        raise RegistryError(f"{Path(directory) / CONFIG_FILE}: {exc}{hint}") from None
     if config_hash(cfg) != saved_hash:
         raise WeightsError(
             f"{Path(directory) / CONFIG_FILE}: config hash {config_hash(cfg)} does not match the recorded "

@@ -17,13 +17,14 @@ from .training.cli import add_resolution_args, add_run_args
 __all__ = ["main"]
 
 EXIT_ERROR = 2
+EXIT_FAILED = 1  # a check failed (``check``), or a plugin failed to load (``plugins``)
 
 
 def catalog_from_args(args: argparse.Namespace) -> Any:
     """The Catalog for the global options (``--no-plugin``, ``--strict``, ``--registry``)."""
     from .catalog import Catalog
 
-    cat = Catalog.discover(blocked=args.no_plugin, strict=args.strict, registry_path=args.registry)
+    cat = Catalog.discover(blocked=args.no_plugin, strict=args.strict, user_registries=args.registry)
     for err in cat.report.failed:
         print(f"warning: {err}", file=sys.stderr)
     return cat
@@ -50,7 +51,19 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     print("ablation toggles:")
     for toggle in cat.ablations:
         print(f"  {toggle.name:<10} [{toggle.plugin}] {toggle.doc}")
-    return 0
+    return EXIT_FAILED if cat.report.failed else 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from .contract import run_checks, select_kinds
+
+    cat = catalog_from_args(args)
+    results = run_checks(cat, select_kinds(cat, args.kinds, args.dist))
+    for entry, failure in results:
+        print(f"PASS {entry.slot}.{entry.kind} [{entry.distribution}]" if failure is None else f"FAIL {failure}")
+    failed = sum(f is not None for _, f in results)
+    print(f"{len(results) - failed} passed, {failed} failed")
+    return EXIT_FAILED if failed else 0
 
 
 # -- registry ----------------------------------------------------------------------------------
@@ -175,11 +188,26 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
     parser.add_argument("--no-plugin", action="append", default=[], metavar="NAME", help="Do not load plugin NAME.")
     parser.add_argument("--strict", action="store_true", help="Fail if any plugin fails to import.")
-    parser.add_argument("--registry", type=_path, default=None, help="Registry file (default: the project's registry.yaml).")
+    parser.add_argument("--registry", type=_path, action="append", default=[], metavar="FILE",
+                        help="A registry file that extends the project's registry.yaml (repeatable; a name it "
+                        "shares with the project's needs `replace: true`). $SPATIALACTOR_REGISTRY replaces "
+                        "the project's file.")  # fmt: skip
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("plugins", help="List plugins, their versions, kinds per slot and ablation toggles.")
+    p = sub.add_parser("plugins", help="List plugins, their versions, kinds per slot and ablation toggles "
+                       "(exit status 1 if a plugin failed to load).")  # fmt: skip
     p.set_defaults(func=cmd_plugins)
+
+    p = sub.add_parser(
+        "check",
+        help="Run the kind contract on installed kinds (PASS/FAIL each; exit status 1 on a FAIL).",
+        description="Check KINDs (KIND or SLOT.KIND), the kinds of distribution --dist, or, with neither, "
+        "every installed kind: tiny() builds on the CPU, the forward matches its feature specs, gradients "
+        "flow, the state dict round-trips, runs are deterministic.",
+    )
+    p.add_argument("kinds", nargs="*", metavar="KIND", help="Kinds to check (default: all, or all of --dist).")
+    p.add_argument("--dist", default=None, metavar="NAME", help="Check the kinds of this installed distribution.")
+    p.set_defaults(func=cmd_check)
 
     reg = sub.add_parser("registry", help="Named configurations of registry.yaml.")
     reg_sub = reg.add_subparsers(dest="registry_command", required=True, metavar="ACTION")
@@ -194,8 +222,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "ablate",
         help="Apply ablation toggles to an entry; with --dry-run print the result and what changed.",
-        description="Resolve NAME, apply each --disable TOGGLE in order, then train and evaluate "
-        "the ablated config and NAME side by side (or, with --dry-run, only print them).",
+        description="Resolve NAME (with --preset and --set), apply each --disable TOGGLE in order to "
+        "that config, then train and evaluate the ablated config and NAME side by side (or, with "
+        "--dry-run, only print them). A toggle that changes nothing is an error.",
     )
     p.add_argument("name", help="Registry entry to ablate.")
     p.add_argument("--disable", action="append", default=[], metavar="TOGGLE", help="Ablation toggle (repeatable).")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "ObservationError", "PluginError", "RegistryError", "SpatialActorError", "WeightsError"]
+__all__ = [
+    "ConfigError", "ContractError", "ObservationError", "PluginError", "RegistryError", "SpatialActorError", "WeightsError",
+]  # fmt: skip
 
 
 class SpatialActorError(Exception):
@@ -22,7 +24,15 @@ class RegistryError(SpatialActorError):
 
 
 class PluginError(SpatialActorError):
-    """A plugin failed to import or to register."""
+    """A plugin failed to import or to register; ``plugin`` and ``distribution`` name it when known."""
+
+    def __init__(self, message: str, *, plugin: str | None = None, distribution: str | None = None) -> None:
+        super().__init__(message)
+        self.plugin, self.distribution = plugin, distribution
+
+
+class ContractError(SpatialActorError):
+    """A kind breaks the contract of its slot (``spatialactor check``); the kind and distribution are named."""
 
 
 class WeightsError(SpatialActorError):

@@ -1,8 +1,9 @@
 """Experiments: train + evaluate registry entries side by side, and reproduce the paper's tables.
 
-A run is identified by its resolved config hash and its dataset's fingerprint
-(``<runs>/<entry>-<hash>-d<fingerprint>``): an ablation or a table row whose config was already
-trained on the same data re-uses the finished run, and its evaluations are
+A run is identified by its resolved config hash (without the ``eval`` section) and its dataset's
+fingerprint (``<runs>/<entry>-<hash>-d<fingerprint>``): an ablation or a table row whose config was
+already trained on the same data re-uses the finished run. Its evaluations live in
+``eval-<noise>-<eval hash>`` beside it, so other evaluation settings re-use the training; they are
 resumable, so re-running a table after an interruption only does what is missing.
 """
 
@@ -23,8 +24,8 @@ from .errors import ConfigError
 OFFLINE_METRICS = ("trans_cm", "within_5cm", "rot_deg", "gripper_acc")
 
 __all__ = [
-    "Job", "RowResult", "aggregate_rows", "evaluate_run", "judge_claim", "parse_shard", "plan_jobs", "reproduce_table",
-    "run_ablation", "run_row",
+    "Job", "RowResult", "aggregate_rows", "eval_dir", "evaluate_run", "judge_claim", "parse_shard", "plan_jobs",
+    "reproduce_table", "run_ablation", "run_row",
 ]  # fmt: skip
 
 
@@ -68,6 +69,12 @@ def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int, 
     return out
 
 
+def eval_dir(run_dir: Path, resolved: Resolved, noise: str) -> Path:
+    """``<run_dir>/eval-<noise>-<eval hash>``: the run is keyed by the training settings only, each of
+    its evaluations by the evaluation settings (:attr:`~spatialactor_core.catalog.Resolved.eval_hash`)."""
+    return Path(run_dir) / f"eval-{noise}-{resolved.eval_hash[:8]}"
+
+
 def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir: Path, noise: str) -> dict[str, Any]:
     """Evaluate a checkpoint on the config's eval protocol at one noise level (resumable)."""
     from .checkpoint import load_policy
@@ -81,7 +88,7 @@ def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir
 
     return evaluate(
         factory, ecfg.suite, ecfg.episodes, list(ecfg.seeds), noise=None if noise == "none" else noise,
-        out_dir=run_dir / f"eval-{noise}", policy_name=f"checkpoint:{checkpoint.name}", max_keyframes=ecfg.max_keyframes,
+        out_dir=eval_dir(run_dir, resolved, noise), policy_name=f"checkpoint:{checkpoint.name}", max_keyframes=ecfg.max_keyframes,
         camera_rig=camera_rig_of(checkpoint),
     )  # fmt: skip
 
@@ -121,7 +128,7 @@ def run_row(
     tracker.log_metrics({f"eval/success_{n}": m for n, (m, _) in success.items()}, result.steps)
     tracker.log_metrics({f"offline/{k}_{n}": v for n, d in offline.items() for k, (v, _) in d.items()}, result.steps)
     for noise in noises:
-        table = result.run_dir / f"eval-{noise}" / "results.md"
+        table = eval_dir(result.run_dir, resolved, noise) / "results.md"
         if table.is_file():
             tracker.log_artifact(table, f"eval-{noise}")
     return RowResult(

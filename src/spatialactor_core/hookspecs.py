@@ -7,9 +7,10 @@ the built-in plugins of the core use the very same hooks.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import argparse
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import pluggy
 
@@ -21,6 +22,7 @@ __all__ = [
     "hookimpl",
     "hookspec",
     "spatialactor_add_commands",
+    "spatialactor_add_registry_entries",
     "spatialactor_register_ablations",
     "spatialactor_register_components",
     "spatialactor_resolve_weights",
@@ -78,4 +80,16 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     the handler. A command name that is already taken fails with an error naming the plugin.
 
     :param subparsers: the ``spatialactor`` parser's subcommand group.
+    """
+
+
+@hookspec
+def spatialactor_add_registry_entries() -> Path | Mapping[str, Any] | None:
+    """Contribute registry entries, presets, tables and scales.
+
+    Return the path of a YAML file in the ``registry.yaml`` schema (``schema: 1`` and any of
+    ``configs``, ``presets``, ``tables``, ``scales``), the same content as a mapping, or None. The
+    contributions extend the project's registry in plugin registration order, before the user's
+    ``--registry`` files; they may inherit the project's entries (``base: spatialactor``). A name that
+    is already taken is an error naming both places unless the contribution says ``replace: true``.
     """

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import importlib.metadata as md
 import os
@@ -20,6 +21,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "PluginInfo",
     "PluginLoadReport",
+    "distribution_of_module",
     "installed_plugin_names",
     "make_plugin_manager",
 ]
@@ -51,6 +53,13 @@ class PluginLoadReport:
     blocked: list[str] = field(default_factory=list)
     failed: list[PluginError] = field(default_factory=list)
 
+    def distribution(self, plugin: str) -> str:
+        """``'<distribution> <version>'`` of a loaded plugin, for error messages."""
+        info = next((i for i in self.loaded if i.name == plugin), None)
+        if info is None:
+            return "<unknown>"
+        return f"{info.distribution} {info.version}".strip()
+
 
 def make_plugin_manager(
     *,
@@ -76,7 +85,7 @@ def make_plugin_manager(
     Raises:
         PluginError: a blocked name is no plugin's (the available names are listed), a plugin failed
             to import with ``strict``, two entry points share a name, or a plugin implements a hook
-            that does not exist.
+            that does not exist or has a ``spatialactor_*`` function not marked ``@hookimpl``.
     """
     available = {*(n for n, _ in BUILTIN_PLUGINS if builtins), *(n for n, _ in extra), *installed_plugin_names()}
     for name in blocked:
@@ -90,7 +99,7 @@ def make_plugin_manager(
         report.blocked.append(name)
 
     if builtins:
-        core = _distribution_of("spatialactor_core")
+        core = distribution_of_module("spatialactor_core") or ("spatialactor", "0+unknown")
         for name, module_name in BUILTIN_PLUGINS:
             if pm.is_blocked(name):
                 continue
@@ -104,11 +113,41 @@ def make_plugin_manager(
 
     if autoload and not os.environ.get(AUTOLOAD_ENV):
         _load_entry_points(pm, report, strict=strict)
+    _check_hook_names(pm, report)
     try:
         pm.check_pending()
     except pluggy.PluginValidationError as exc:
         raise PluginError(f"plugin {exc.plugin!r} implements an unknown hook: {exc}") from None
     return pm, report
+
+
+def _check_hook_names(pm: pluggy.PluginManager, report: PluginLoadReport) -> None:
+    """Refuse hook implementations whose name is no hookspec's (suggesting the closest one) and
+    ``spatialactor_*`` functions of a plugin that lack ``@hookimpl`` (pluggy would ignore them)."""
+    specs = sorted(n for n in vars(hookspecs) if n.startswith(f"{hookspecs.PROJECT}_"))
+    problems, culprits = [], []
+    for name, plugin in pm.list_name_plugin():
+        if plugin is None:  # blocked
+            continue
+        for attr in sorted(a for a in dir(plugin) if a.startswith(f"{hookspecs.PROJECT}_")):
+            fn = getattr(plugin, attr, None)
+            if not callable(fn) or isinstance(fn, type):
+                continue
+            marked = getattr(fn, f"{hookspecs.PROJECT}_impl", None) is not None
+            where = f"plugin {name!r} (distribution {report.distribution(name)})"
+            if attr not in specs:
+                close = difflib.get_close_matches(attr, specs, n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else f"; hooks: {', '.join(specs)}"
+                problems.append(f"{where} implements unknown hook {attr!r}{hint}")
+            elif not marked:
+                problems.append(f"{where} defines {attr!r} without @hookimpl, so it would never be called; "
+                                f"decorate it with spatialactor_core.hookimpl")  # fmt: skip
+            else:
+                continue
+            culprits += [name] if name not in culprits else []
+    if problems:
+        skip = " ".join(f"--no-plugin {n}" for n in culprits)
+        raise PluginError(f"{'; '.join(problems)} (fix the plugin, or skip it with {skip})")
 
 
 def installed_plugin_names() -> list[str]:
@@ -139,8 +178,9 @@ def _load_entry_points(pm: pluggy.PluginManager, report: PluginLoadReport, *, st
             except Exception as exc:  # noqa: BLE001 - any import error is reported, not raised
                 err = PluginError(
                     f"plugin {ep.name!r} from distribution {dist_name!r} {dist.version} failed to load "
-                    f"({ep.value}): {type(exc).__name__}: {exc}"
-                )
+                    f"({ep.value}): {type(exc).__name__}: {exc}",
+                    plugin=ep.name, distribution=dist_name,
+                )  # fmt: skip
                 if strict:
                     raise err from exc
                 report.failed.append(err)
@@ -149,10 +189,12 @@ def _load_entry_points(pm: pluggy.PluginManager, report: PluginLoadReport, *, st
             report.loaded.append(PluginInfo(ep.name, module, dist_name, dist.version))
 
 
-def _distribution_of(package: str) -> tuple[str, str]:
-    for dist_name in md.packages_distributions().get(package, ()):
+def distribution_of_module(module: str) -> tuple[str, str] | None:
+    """``(distribution, version)`` of the installed distribution that provides ``module``'s top-level
+    package, or None (a module that is not installed, such as a test's)."""
+    for dist_name in md.packages_distributions().get(module.split(".")[0], ()):
         try:
             return dist_name, md.version(dist_name)
         except md.PackageNotFoundError:
             continue
-    return "spatialactor", "0+unknown"
+    return None

@@ -6,6 +6,7 @@ duplicate kind or a malformed registration names the plugin at fault.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any, Union, get_args
@@ -15,17 +16,28 @@ from torch import nn
 
 from .config.base import SLOT_BASES, SLOTS, ComponentConfig, PipelineConfig, Slot
 from .errors import ConfigError, RegistryError
+from .interfaces import ActionHead, DepthExpert, FusionGate, GeometryEncoder, PositionEncoding, SemanticEncoder
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from .build import BuildContext
     from .catalog import Catalog
 
-__all__ = ["AblationRegistry", "ComponentRegistry", "KindEntry", "ToggleEntry"]
+__all__ = ["SLOT_INTERFACES", "AblationRegistry", "ComponentRegistry", "KindEntry", "ToggleEntry"]
+
+SLOT_INTERFACES: dict[Slot, type[nn.Module]] = {
+    "semantic": SemanticEncoder,
+    "geometry": GeometryEncoder,
+    "depth_expert": DepthExpert,
+    "fusion": FusionGate,
+    "posenc": PositionEncoding,
+    "head": ActionHead,
+}
+"""The interface class a builder of each slot must return (``spatialactor_core.interfaces``)."""
 
 
 @dataclass(frozen=True)
 class KindEntry:
-    """One registered component kind."""
+    """One registered component kind; ``build`` and ``tiny`` check what the plugin's functions return."""
 
     slot: Slot
     kind: str
@@ -33,6 +45,12 @@ class KindEntry:
     build: Callable[[Any, BuildContext], nn.Module]
     tiny: Callable[[], ComponentConfig]
     plugin: str
+    distribution: str = "<unknown>"
+
+    @property
+    def origin(self) -> str:
+        """``kind SLOT.KIND (plugin 'P', distribution D V)``, for error messages."""
+        return f"kind {self.slot}.{self.kind} (plugin {self.plugin!r}, distribution {self.distribution})"
 
 
 class ComponentRegistry:
@@ -42,9 +60,9 @@ class ComponentRegistry:
         self._kinds: dict[Slot, dict[str, KindEntry]] = {slot: {} for slot in SLOTS}
         self._adapters: dict[Slot, TypeAdapter[Any]] = {}
 
-    def scoped(self, plugin: str) -> _ScopedComponents:
-        """A registrar that records ``plugin`` as the owner of what it adds."""
-        return _ScopedComponents(self, plugin)
+    def scoped(self, plugin: str, distribution: str = "<unknown>") -> _ScopedComponents:
+        """A registrar that records ``plugin`` (of ``distribution``) as the owner of what it adds."""
+        return _ScopedComponents(self, plugin, distribution)
 
     def add(
         self,
@@ -53,12 +71,18 @@ class ComponentRegistry:
         build: Callable[[Any, BuildContext], nn.Module],
         tiny: Callable[[], ComponentConfig],
         plugin: str = "<direct>",
+        distribution: str = "<unknown>",
     ) -> None:
         """Register a kind. The kind name and slot are read from ``config_cls``.
 
+        The registered ``build`` and ``tiny`` are wrapped: a builder that returns anything but an
+        instance of the slot's interface (:data:`SLOT_INTERFACES`), or a ``tiny()`` that returns
+        anything but a ``config_cls``, raises an error naming the kind and the distribution.
+
         Raises:
-            RegistryError: ``config_cls`` is not a slot config with a single literal kind, or another
-                plugin already registered the same kind for the slot.
+            RegistryError: ``config_cls`` is not a slot config with a single literal kind, a default of
+                its fields does not validate, or another plugin already registered the same kind for
+                the slot (both plugins and distributions are named).
         """
         slot = getattr(config_cls, "slot", None)
         if not (isinstance(config_cls, type) and issubclass(config_cls, ComponentConfig)) or slot not in SLOTS:
@@ -72,10 +96,18 @@ class ComponentRegistry:
         kind = kinds[0]
         if not issubclass(config_cls, SLOT_BASES[slot]):
             raise RegistryError(f"plugin {plugin!r}: {config_cls.__name__} must subclass {SLOT_BASES[slot].__name__}")
+        entry = KindEntry(slot, kind, config_cls, build, tiny, plugin, distribution)
         if kind in self._kinds[slot]:
-            other = self._kinds[slot][kind].plugin
-            raise RegistryError(f"kind {kind!r} for slot {slot!r} is registered by both plugin {other!r} and plugin {plugin!r}")
-        self._kinds[slot][kind] = KindEntry(slot, kind, config_cls, build, tiny, plugin)
+            other = self._kinds[slot][kind]
+            raise RegistryError(
+                f"kind {kind!r} for slot {slot!r} is registered by both plugin {other.plugin!r} (distribution "
+                f"{other.distribution}) and plugin {plugin!r} (distribution {distribution}); uninstall one, or "
+                f"skip one with --no-plugin {plugin}"
+            )
+        _check_defaults(entry)
+        self._kinds[slot][kind] = KindEntry(
+            slot, kind, config_cls, _checked_build(entry), _checked_tiny(entry), plugin, distribution
+        )
         self._adapters.pop(slot, None)
 
     def kinds(self, slot: Slot) -> list[str]:
@@ -129,8 +161,8 @@ class ComponentRegistry:
 class _ScopedComponents:
     """The registrar handed to one plugin's ``spatialactor_register_components``."""
 
-    def __init__(self, registry: ComponentRegistry, plugin: str) -> None:
-        self._registry, self.plugin = registry, plugin
+    def __init__(self, registry: ComponentRegistry, plugin: str, distribution: str) -> None:
+        self._registry, self.plugin, self.distribution = registry, plugin, distribution
 
     def add(
         self,
@@ -140,7 +172,49 @@ class _ScopedComponents:
         tiny: Callable[[], ComponentConfig],
     ) -> None:
         """Register a kind; see :meth:`ComponentRegistry.add`."""
-        self._registry.add(config_cls, build=build, tiny=tiny, plugin=self.plugin)
+        self._registry.add(config_cls, build=build, tiny=tiny, plugin=self.plugin, distribution=self.distribution)
+
+
+def _check_defaults(entry: KindEntry) -> None:
+    """The defaults of ``entry.config_cls`` must validate (pydantic does not check them by itself)."""
+    fields = entry.config_cls.model_fields
+    defaults = {n: f.get_default(call_default_factory=True) for n, f in fields.items() if not f.is_required()}
+    try:
+        entry.config_cls.model_validate(defaults)
+    except ValidationError as exc:
+        errors = [e for e in exc.errors() if e["type"] != "missing"]  # required fields have no default
+        if errors:
+            bad = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']} (default {e['input']!r})" for e in errors)
+            raise RegistryError(f"{entry.origin}: invalid default in {entry.config_cls.__name__}: {bad}") from None
+
+
+def _checked_build(entry: KindEntry) -> Callable[[Any, BuildContext], nn.Module]:
+    interface = SLOT_INTERFACES[entry.slot]
+
+    @functools.wraps(entry.build, updated=())
+    def build(cfg: Any, ctx: Any) -> nn.Module:
+        module = entry.build(cfg, ctx)
+        if not isinstance(module, interface):
+            raise RegistryError(
+                f"{entry.origin}: build() returned {type(module).__name__}, expected an instance of "
+                f"{interface.__module__}.{interface.__name__}"
+            )
+        return module
+
+    return build
+
+
+def _checked_tiny(entry: KindEntry) -> Callable[[], ComponentConfig]:
+    @functools.wraps(entry.tiny, updated=())
+    def tiny() -> ComponentConfig:
+        cfg = entry.tiny()
+        if not isinstance(cfg, entry.config_cls):
+            raise RegistryError(
+                f"{entry.origin}: tiny() returned {type(cfg).__name__}, expected a {entry.config_cls.__name__}"
+            )
+        return cfg
+
+    return tiny
 
 
 Toggle = Callable[[PipelineConfig, "Catalog"], PipelineConfig]

@@ -41,6 +41,7 @@ VIEW_AXES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float
     "front": ((0.0, 1.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, 0.0)),  # faces the robot across the table
     "side": ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),  # looks along +y
 }
+_DEPTH_STEPS = 1e5  # z-buffer resolution: steps per metre
 NEAR = 0.05  # metres between a view's camera plane and the cube's face (depth 0 stays "invalid")
 
 
@@ -91,39 +92,41 @@ def render_points(
     b = points.shape[0]
     v = cam_to_world.shape[0]
     dev, dt = points.device, points.dtype
-    sample, which = valid.nonzero(as_tuple=True)  # (M,) each: only valid points are projected
-    pts, cols = points[sample, which], colours[sample, which]  # (M, 3)
+    flat = valid.flatten().nonzero().squeeze(1)  # (M,): only valid points are projected
+    sample = flat // points.shape[1]
+    pts, cols = points.reshape(-1, 3).index_select(0, flat), colours.reshape(-1, 3).index_select(0, flat)  # (M, 3)
     k, pose = intrinsics.to(points), cam_to_world.to(points)
-    cam = torch.einsum("vji,vmj->vmi", pose[:, :3, :3], pts[None] - pose[:, None, :3, 3])  # (V, M, 3) = R^T (p - o)
-    u = cam[..., 0] * k[:, None, 0, 0] + k[:, None, 0, 2]  # (V, M)
-    w = cam[..., 1] * k[:, None, 1, 1] + k[:, None, 1, 2]
-    z = cam[..., 2]
-    px, py = u.floor().long(), w.floor().long()
+    # (u, v, z) = A p + c per view, A = diag(fx, fy, 1) R^T and c = (cx, cy, 0) - A o: one matmul.
+    rot_t = pose[:, :3, :3].transpose(1, 2)  # (V, 3, 3)
+    a = rot_t * torch.stack([k[:, 0, 0], k[:, 1, 1], torch.ones_like(k[:, 0, 0])], dim=1)[..., None]
+    c = torch.stack([k[:, 0, 2], k[:, 1, 2], torch.zeros_like(k[:, 0, 2])], dim=1) - (a @ pose[:, :3, 3:]).squeeze(-1)
+    uvz = torch.baddbmm(c[:, None], pts.expand(v, -1, -1), a.transpose(1, 2))  # (V, M, 3)
+    px, py = uvz[..., 0].floor().long(), uvz[..., 1].floor().long()  # (V, M)
+    # One scatter-min over keys (depth in 10 um steps, then point id) picks the nearest point of
+    # every pixel and its id at once.
+    key = (uvz[..., 2] * _DEPTH_STEPS).round().long().clamp(0, 2**31 - 1) << 32 | torch.arange(pts.shape[0], device=dev)
     base = (sample[None] * v + torch.arange(v, device=dev)[:, None]) * size * size  # (V, M)
-    ids = torch.arange(pts.shape[0], device=dev).expand(v, -1)  # (V, M)
-    idx_all, z_all, id_all = [], [], []
-    for dy in range(-splat, splat + 1):
-        for dx in range(-splat, splat + 1):
-            qx, qy = px + dx, py + dy
-            ok = (z > 0) & (qx >= 0) & (qx < size) & (qy >= 0) & (qy < size)  # (V, M)
-            idx_all.append((base + qy * size + qx)[ok])
-            z_all.append(z[ok])
-            id_all.append(ids[ok])
-    idx, zs, owner_ids = torch.cat(idx_all), torch.cat(z_all), torch.cat(id_all)
-    pixels = b * v * size * size
-    zbuf = torch.full((pixels,), float("inf"), device=dev, dtype=dt).scatter_reduce_(0, idx, zs, "amin")
-    win = zs == zbuf[idx]
-    owner = torch.full((pixels,), -1, device=dev, dtype=torch.long).scatter_reduce_(
-        0, idx[win], owner_ids[win], "amax"
-    )
-    hit = owner >= 0
-    src = owner.clamp_min(0)
+    if splat == 0:  # every cropped point lies inside the views' cube: no bounds to test
+        idx, keys = (base + py.clamp(0, size - 1) * size + px.clamp(0, size - 1)).flatten(), key.flatten()
+    else:
+        idx_all, key_all = [], []
+        for dy in range(-splat, splat + 1):
+            for dx in range(-splat, splat + 1):
+                qx, qy = px + dx, py + dy
+                ok = (qx >= 0) & (qx < size) & (qy >= 0) & (qy < size)  # (V, M)
+                idx_all.append((base + qy * size + qx)[ok])
+                key_all.append(key[ok])
+        idx, keys = torch.cat(idx_all), torch.cat(key_all)
+    empty = torch.iinfo(torch.long).max
+    best = torch.full((b * v * size * size,), empty, device=dev, dtype=torch.long).scatter_reduce_(0, idx, keys, "amin")
+    hit = best != empty
+    src = (best & 0xFFFFFFFF).masked_fill_(~hit, 0)
     zero = torch.zeros((), device=dev, dtype=dt)
     if pts.shape[0] == 0:  # nothing to gather from
         pts, cols = torch.zeros(1, 3, device=dev, dtype=dt), torch.zeros(1, 3, device=dev, dtype=dt)
-    rgb = torch.where(hit[:, None], cols[src], zero)
-    xyz = torch.where(hit[:, None], pts[src], zero)
-    depth = torch.where(hit, zbuf, zero)
+    rgb = torch.where(hit[:, None], cols.index_select(0, src), zero)
+    xyz = torch.where(hit[:, None], pts.index_select(0, src), zero)
+    depth = torch.where(hit, (best >> 32).to(dt) / _DEPTH_STEPS, zero)
     shape = dict(b=b, v=v, h=size, w=size)
     return (
         rearrange(rgb, "(b v h w) c -> b v c h w", **shape),

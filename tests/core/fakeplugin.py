@@ -52,6 +52,12 @@ def spatialactor_register_ablations(ablations):
 '''
 
 
+def echo_variant(kind: str, build_body: str = "return EchoFusion(ctx.specs['geometry'])") -> str:
+    """:data:`GOOD_PLUGIN` with another kind name and builder body, and without its toggle."""
+    source = GOOD_PLUGIN.replace("echo_fusion", kind).replace("return EchoFusion(ctx.specs[\"geometry\"])", build_body)
+    return source.split("\n\ndef keep_everything")[0] + "\n"
+
+
 def make_distribution(root: Path, dist: str, module: str, source: str, *, ep_name: str | None = None) -> Path:
     """Write ``module.py`` and ``<dist>-0.1.dist-info`` with a ``spatialactor`` entry point into ``root``."""
     root.mkdir(parents=True, exist_ok=True)
@@ -59,5 +65,6 @@ def make_distribution(root: Path, dist: str, module: str, source: str, *, ep_nam
     info = root / f"{dist.replace('-', '_')}-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    (info / "top_level.txt").write_text(f"{module}\n")  # importlib.metadata.packages_distributions reads it
     (info / "entry_points.txt").write_text(f"[spatialactor]\n{ep_name or module} = {module}\n")
     return root

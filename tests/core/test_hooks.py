@@ -24,7 +24,7 @@ def test_hook_spatialactor_register_components():
     cat = Catalog.discover(autoload=False, plugins=[("mine", _RegistersAKind())])
     assert "identity_pos_test" in cat.components.kinds("posenc")
     assert cat.components.entry("posenc", "identity_pos_test").plugin == "mine"
-    with pytest.raises(RegistryError, match="registered by both plugin 'mine' and plugin 'again'"):
+    with pytest.raises(RegistryError, match=r"registered by both plugin 'mine' \(distribution <extra>\) and plugin 'again'"):
         Catalog.discover(autoload=False, plugins=[("mine", _RegistersAKind()), ("again", _RegistersAKind())])
 
 

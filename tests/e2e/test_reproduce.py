@@ -4,19 +4,16 @@ their runs and evaluations, with per-seed success rates and held-out keyframe er
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 import yaml
 
 from spatialactor_core.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 @pytest.mark.sim
 def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
-    registry = yaml.safe_load((ROOT / "registry.yaml").read_text())
+    registry = {"schema": 1, "tables": {}, "scales": {}}  # extends the project's registry.yaml
     registry["tables"]["e2e"] = {"paper": "tab:ablation", "rows": ["rvt2-baseline"], "eval_noise": ["none", "heavy"],
                                  "paper_numbers": {"rvt2-baseline": [81.4, 57.0]}}  # fmt: skip
     registry["scales"]["e2e"] = {
@@ -37,7 +34,8 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     runs = sorted((tmp_path / "runs").glob("rvt2-baseline-*"))
     assert len(runs) == 2
     # episode records (with their timings): re-running an episode would change them
-    records = {p: json.loads(p.read_text()) for r in runs for p in (r / "eval-none" / "results.json", r / "eval-heavy" / "results.json")}
+    records = {p: json.loads(p.read_text()) for r in runs for p in sorted(r.glob("eval-*/results.json"))}
+    assert len(records) == 4  # eval-none-<eval hash> and eval-heavy-<eval hash> of each run
 
     capsys.readouterr()
     assert main(common) == 0

@@ -20,6 +20,7 @@ HOOKS = sorted(n for n in vars(hookspecs) if n.startswith("spatialactor_"))
 def test_there_are_hooks():
     assert HOOKS == [
         "spatialactor_add_commands",
+        "spatialactor_add_registry_entries",
         "spatialactor_register_ablations",
         "spatialactor_register_components",
         "spatialactor_resolve_weights",

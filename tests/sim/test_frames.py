@@ -88,6 +88,31 @@ def test_a_perfect_heatmap_lifts_to_within_1cm_on_every_task(catalog, batches):
     assert max(worst.values()) < 0.01, {t: round(100 * e, 2) for t, e in worst.items()}
 
 
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+def test_a_perfect_heatmap_on_the_virtual_views_lifts_to_within_1cm_on_every_task(catalog, batches, zoom):
+    """The cameras' cloud rendered into orthographic views (zoomed x4 around a point 3 cm off the
+    target for the second stage): a Gaussian at the target's projection lifts back onto it."""
+    from spatialactor_core.config.base import VirtualViewsConfig
+    from spatialactor_core.render import VirtualViews
+    from spatialactor_core.testing import perfect_heatmap
+    from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS
+
+    policy = catalog.build(catalog.config("spatialactor", preset="tiny").pipeline)
+    views = VirtualViews(DEFAULT_WORKSPACE_BOUNDS, VirtualViewsConfig(), 128, zoom=zoom)
+    worst: dict[str, float] = {}
+    for obs, tgt in batches:
+        centre = None if zoom == 1.0 else tgt["xyz"] + torch.tensor([0.03, -0.02, 0.01])
+        seen = views(obs, centre)
+        xyz = tgt["xyz"] if centre is None else views.zoom_points(tgt["xyz"], centre)
+        lifted = policy.head.lift(perfect_heatmap(seen, xyz), seen)
+        if centre is not None:
+            lifted = views.unzoom(lifted, centre)
+        for task, e in zip(tgt["task"], (lifted - tgt["xyz"]).norm(dim=-1).tolist(), strict=True):
+            worst[task] = max(worst.get(task, 0.0), e)
+    assert len(worst) == 8
+    assert max(worst.values()) < 0.01, {t: round(100 * e, 2) for t, e in worst.items()}
+
+
 def test_the_unprojected_depth_at_the_target_pixel_lies_near_the_object(batches):
     """Depth units, intrinsics and extrinsics agree: the first keyframe's target (a grasp or
     push pose at the object) has observed points within a few centimetres."""
@@ -152,19 +177,26 @@ def test_entangled_xyz_normalisation_is_inside_unit_cube_for_points_in_the_box(c
     assert float(torch.stack(inside_share).mean()) > 0.5
 
 
-def test_a_tiny_policy_overfits_one_real_demo(catalog, demos, tmp_path):
-    """A broken decoder, frame or target can hide behind a falling loss; the keyframe error cannot."""
+@pytest.mark.parametrize(
+    ("entry", "steps"),
+    [("spatialactor", 100), ("spatialactor-virtual", 100),
+     pytest.param("spatialactor-virtual-2stage", 200, marks=pytest.mark.slow)],
+)  # fmt: skip
+def test_a_tiny_policy_overfits_one_real_demo(catalog, demos, tmp_path, entry, steps):
+    """A broken decoder, frame or target can hide behind a falling loss; the keyframe error cannot.
+    Cameras, and virtual views (the two-stage variant, 3 minutes here, is marked slow: at 100 steps
+    it reached 2.4 cm and 2.4 deg but one of three gripper states)."""
     from spatialactor_core.checkpoint import load_policy
     from spatialactor_core.data.dataset import KeyframeDataset
     from spatialactor_core.offline import keyframe_errors
     from spatialactor_core.training.trainer import train
 
     sets = [
-        "data.suite=core", "data.tasks=[SA-PickColorCube-v1]", "data.demos_per_task=1", "train.steps=100",
+        "data.suite=core", "data.tasks=[SA-PickColorCube-v1]", "data.demos_per_task=1", f"train.steps={steps}",
         "train.batch_size=4", "train.lr_reference_batch=4", "train.lr=3e-3", "train.warmup_steps=10",
-        "train.aug_translation=0", "train.aug_yaw_deg=0", "train.checkpoint_every=100",
+        "train.aug_translation=0", "train.aug_yaw_deg=0", f"train.checkpoint_every={steps}",
     ]  # fmt: skip
-    resolved = catalog.resolve("spatialactor", preset="tiny", sets=sets)
+    resolved = catalog.resolve(entry, preset="tiny", sets=sets)
     result = train(catalog, resolved, data_dir=demos, runs_dir=tmp_path / "runs", progress=False,
                    tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")  # fmt: skip
     policy = load_policy(result.checkpoint, catalog.components, catalog.resolve_weights)

@@ -244,7 +244,8 @@ class PipelineConfig(FrozenModel):
         return {slot: getattr(self, slot) for slot in SLOTS}
 
 
-def config_hash(cfg: BaseModel) -> str:
-    """A stable 12-hex-digit hash of a config's JSON form (key order and float repr fixed)."""
-    blob = json.dumps(cfg.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+def config_hash(cfg: BaseModel, *, exclude: set[str] | None = None) -> str:
+    """A stable 12-hex-digit hash of a config's JSON form (key order and float repr fixed), without
+    the top-level fields in ``exclude``."""
+    blob = json.dumps(cfg.model_dump(mode="json", exclude=exclude), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:12]

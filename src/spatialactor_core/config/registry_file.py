@@ -4,6 +4,11 @@ Resolution of an entry: ``base`` (single inheritance, cycles rejected) -> ``over
 per slot; a changed ``kind`` replaces the slot) -> ``ablate`` (toggles, in order) -> preset ->
 ``--set path=value`` -> validation. The result is frozen and hashed by
 :func:`~spatialactor_core.config.base.config_hash`.
+
+A registry may be extended (:meth:`RegistryFile.extend`) by plugins and user files in the same
+schema: their entries, presets, tables and scales join the project's, and may name the project's
+entries (``base: spatialactor``, table rows). A name that is already taken is an error unless the
+newcomer says ``replace: true``.
 """
 
 from __future__ import annotations
@@ -22,8 +27,11 @@ from .base import SLOTS
 __all__ = ["RegistryEntry", "RegistryFile", "apply_sets", "deep_merge", "flatten", "merge_override"]
 
 SCHEMA_VERSION = 1
-ENTRY_KEYS = frozenset({"base", "paper", "pipeline", "override", "ablate", "data", "train", "eval", "description"})
+ENTRY_KEYS = frozenset(
+    {"base", "paper", "pipeline", "override", "ablate", "data", "train", "eval", "description", "replace"}
+)
 SECTIONS = ("data", "train", "eval")
+PARTS = ("configs", "presets", "tables", "scales")
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,7 @@ class RegistryEntry:
     name: str
     raw: Mapping[str, Any]
     line: int
+    source: str = ""  # the file (or plugin) that defines it
 
     @property
     def paper(self) -> Mapping[str, str] | None:
@@ -58,8 +67,13 @@ class RegistryFile:
     scales: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
-    def load(cls, path: Path) -> RegistryFile:
+    def load(cls, path: Path, *, extension: bool = False) -> RegistryFile:
         """Read and structurally check a registry file.
+
+        Args:
+            path: the YAML file.
+            extension: a file that extends another registry (:meth:`extend`): it may lack
+                ``configs``, and its table rows are checked once it is merged.
 
         Raises:
             ConfigError: the file is missing, is malformed YAML (file and line are named), writes a key
@@ -77,14 +91,22 @@ class RegistryFile:
             mark = exc.problem_mark or exc.context_mark
             where = f"{path}:{mark.line + 1}" if mark else str(path)
             raise ConfigError(f"{where}: malformed YAML: {exc.problem or exc.context}") from None
-        if not isinstance(data, dict) or "configs" not in data:
+        return cls.parse(data, path, _key_lines(node), extension=extension)
+
+    @classmethod
+    def parse(
+        cls, data: Any, path: Path | str, lines: dict[str, dict[str, int]] | None = None, *, extension: bool = False
+    ) -> RegistryFile:
+        """Structurally check registry content already read (``lines``: from the YAML, for messages);
+        see :meth:`load`. A plugin's mapping is parsed with ``path`` naming the plugin."""
+        lines = lines or _key_lines(None)
+        if not isinstance(data, dict) or ("configs" not in data and not extension):
             raise ConfigError(f"{path}: expected a mapping with a 'configs' key")
         if data.get("schema") != SCHEMA_VERSION:
             raise ConfigError(f"{path}: schema must be {SCHEMA_VERSION}, got {data.get('schema')!r}")
-        lines = _key_lines(node)
         top = lines[""]
         sections = {key: _mapping(data.get(key), f"{path}:{top[key]}: {key}" if key in top else f"{path}: {key}")
-                    for key in ("configs", "presets", "tables", "scales")}  # fmt: skip
+                    for key in PARTS}  # fmt: skip
         for key in ("presets", "tables", "scales"):
             for name, spec in sections[key].items():
                 sections[key][name] = _mapping(spec, f"{path}:{lines[key].get(str(name), 0)}: {key[:-1]} {name!r}")
@@ -94,6 +116,10 @@ class RegistryFile:
                 _mapping(spec.get(key), f"{where}: {key}")
             for kind, value in _mapping(spec.get("kinds"), f"{where}: kinds").items():
                 _mapping(value, f"{where}: kinds: {kind}")
+            if spec.get("unlisted_kinds", "keep") not in ("keep", "tiny"):
+                raise ConfigError(f"{where}: unlisted_kinds must be 'keep' (kinds the preset does not list stay as "
+                                  f"written) or 'tiny' (they take what their kind's tiny() sets), "
+                                  f"got {spec['unlisted_kinds']!r}")  # fmt: skip
         entries: dict[str, RegistryEntry] = {}
         for name, raw in sections["configs"].items():
             line = lines["configs"].get(str(name), 0)
@@ -107,32 +133,43 @@ class RegistryFile:
                 )
             if ("base" in raw) == ("pipeline" in raw):
                 raise ConfigError(f"{path}:{line}: entry {name!r} needs exactly one of 'base' or 'pipeline'")
-            entries[str(name)] = RegistryEntry(str(name), raw, line)
-        unknown_top = sorted(set(data) - {"schema", "configs", "presets", "tables", "scales"})
+            entries[str(name)] = RegistryEntry(str(name), raw, line, str(path))
+        unknown_top = sorted(set(data) - {"schema", *PARTS})
         if unknown_top:
             raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown_top)}")
-        tables = sections["tables"]
-        for table, spec in tables.items():
-            rows = spec.get("rows", [])
-            if not isinstance(rows, list):
-                raise ConfigError(f"{path}: table {table!r}: rows must be a list of registry entries, got {rows!r}")
-            for row in rows:
-                if row not in entries:
-                    raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
-            noises = spec.get("eval_noise", ["none"])
-            if spec.get("train_noise", "none") not in ("none", "matched"):
-                raise ConfigError(f"{path}: table {table!r}: train_noise must be 'none' (clean-trained runs evaluated "
-                                  f"at every level) or 'matched' (one run per level, trained under it)")  # fmt: skip
-            for i, claim in enumerate(spec.get("claims", [])):
-                where = f"{path}: table {table!r}: claims[{i}]"
-                if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
-                    raise ConfigError(f"{where}: needs text, better and than (and noise, default none)")
-                for key in ("better", "than"):
-                    if claim[key] not in rows:
-                        raise ConfigError(f"{where}: {key}={claim[key]!r} is not a row of the table ({', '.join(rows)})")
-                if claim.get("noise", "none") not in noises:
-                    raise ConfigError(f"{where}: noise={claim.get('noise', 'none')!r} is not evaluated (eval_noise: {noises})")
-        return cls(path, entries, sections["presets"], tables, sections["scales"])
+        out = cls(Path(path), entries, sections["presets"], sections["tables"], sections["scales"])
+        if not extension:
+            _check_tables(out.tables, out.entries, path)
+        return out
+
+    def extend(self, other: RegistryFile) -> RegistryFile:
+        """This registry with ``other``'s entries, presets, tables and scales added.
+
+        Raises:
+            ConfigError: ``other`` defines a name this registry has without ``replace: true`` (both
+                places are named), says ``replace: true`` for a name nobody defined, or has a table
+                that names an entry neither defines.
+        """
+        merged: dict[str, dict[str, Any]] = {
+            "configs": dict(self.entries), "presets": dict(self.presets), "tables": dict(self.tables),
+            "scales": dict(self.scales),
+        }  # fmt: skip
+        theirs = {"configs": other.entries, "presets": other.presets, "tables": other.tables, "scales": other.scales}
+        for part, items in theirs.items():
+            what = "entry" if part == "configs" else part[:-1]
+            for name, item in items.items():
+                spec = dict(item.raw) if isinstance(item, RegistryEntry) else dict(item)
+                replace = spec.pop("replace", False)
+                where = f"{other.where(name) if part == 'configs' else other.path}: {what} {name!r}"
+                if name in merged[part] and replace is not True:
+                    there = self.where(name) if part == "configs" else "the registry it extends"
+                    raise ConfigError(f"{where} is already defined at {there}; say `replace: true` in it to replace "
+                                      f"that one, or choose another name (`base: {name}` inherits it)")  # fmt: skip
+                if name not in merged[part] and replace is True:
+                    raise ConfigError(f"{where} says `replace: true`, but no registry before it defines {name!r}")
+                merged[part][name] = _replace_entry(item, spec) if isinstance(item, RegistryEntry) else spec
+        _check_tables(other.tables, merged["configs"], other.path)
+        return RegistryFile(self.path, merged["configs"], merged["presets"], merged["tables"], merged["scales"])
 
     def entry(self, name: str) -> RegistryEntry:
         """Entry ``name``; an unknown name lists the valid ones."""
@@ -143,7 +180,8 @@ class RegistryFile:
 
     def where(self, name: str) -> str:
         """``file:line`` of entry ``name``, for error messages."""
-        return f"{self.path}:{self.entries[name].line}"
+        entry = self.entries[name]
+        return f"{entry.source or self.path}:{entry.line}" if entry.line else entry.source or str(self.path)
 
     def chain(self, name: str) -> list[RegistryEntry]:
         """The inheritance chain of ``name``, root first.
@@ -194,6 +232,35 @@ class RegistryFile:
                     raise ConfigError(f"{self.where(entry.name)}: entry {entry.name!r}: {exc}") from None
             toggles.extend(entry.ablate)
         return raw, toggles
+
+
+def _replace_entry(entry: RegistryEntry, raw: Mapping[str, Any]) -> RegistryEntry:
+    """``entry`` with its content replaced by ``raw`` (name, line and source kept)."""
+    return RegistryEntry(entry.name, raw, entry.line, entry.source)
+
+
+def _check_tables(tables: Mapping[str, Mapping[str, Any]], entries: Mapping[str, RegistryEntry], path: Path | str) -> None:
+    """A table's rows name entries, its train_noise is known and its claims compare its rows."""
+    for table, spec in tables.items():
+        rows = spec.get("rows", [])
+        if not isinstance(rows, list):
+            raise ConfigError(f"{path}: table {table!r}: rows must be a list of registry entries, got {rows!r}")
+        for row in rows:
+            if row not in entries:
+                raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
+        noises = spec.get("eval_noise", ["none"])
+        if spec.get("train_noise", "none") not in ("none", "matched"):
+            raise ConfigError(f"{path}: table {table!r}: train_noise must be 'none' (clean-trained runs evaluated "
+                              f"at every level) or 'matched' (one run per level, trained under it)")  # fmt: skip
+        for i, claim in enumerate(spec.get("claims", [])):
+            where = f"{path}: table {table!r}: claims[{i}]"
+            if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
+                raise ConfigError(f"{where}: needs text, better and than (and noise, default none)")
+            for key in ("better", "than"):
+                if claim[key] not in rows:
+                    raise ConfigError(f"{where}: {key}={claim[key]!r} is not a row of the table ({', '.join(rows)})")
+            if claim.get("noise", "none") not in noises:
+                raise ConfigError(f"{where}: noise={claim.get('noise', 'none')!r} is not evaluated (eval_noise: {noises})")
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:

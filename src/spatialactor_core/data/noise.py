@@ -152,6 +152,18 @@ def apply_noise_to_depth(
 
 
 def apply_depth_noise(obs: Observation, spec: NoiseSpec | str, generator: torch.Generator | None = None) -> Observation:
-    """``obs`` with noisy depth (everything else unchanged)."""
+    """``obs`` with noisy depth (everything else unchanged).
+
+    Under the paper's protocol (``points``) the observation also carries the noisy cloud itself
+    (``Observation.points``): the depth keeps only each point's displacement along its camera ray,
+    the cloud keeps all three axes, and what consumes points (token positions, the virtual views)
+    sees the noise as the paper defines it, on the cloud.
+    """
     spec = NoiseSpec.named(spec) if isinstance(spec, str) else spec
-    return replace(obs, depth=apply_noise_to_depth(obs.depth, obs.intrinsics, obs.cam_to_world, spec, generator))
+    if spec.model != "points":
+        return replace(obs, depth=apply_noise_to_depth(obs.depth, obs.intrinsics, obs.cam_to_world, spec, generator))
+    valid = obs.depth > 0  # (B, V, 1, H, W)
+    noisy, _ = add_point_noise(obs.world_points(), valid, spec.fraction, spec.sigma, generator)
+    depth = world_to_camera_depth(noisy, obs.cam_to_world)  # (B, V, 1, H, W)
+    keep = valid & (depth > 0)
+    return replace(obs, depth=torch.where(keep, depth, torch.zeros_like(depth)), points=noisy * keep)

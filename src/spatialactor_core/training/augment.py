@@ -2,8 +2,9 @@
 
 The motion (a yaw about the vertical axis through the workspace centre, then a translation) is
 applied to the world frame: each camera's ``cam_to_world`` is premultiplied by it and the target
-pose is moved with it. Images and depth maps are unchanged, so the point cloud each pixel
-unprojects to moves exactly as the target does, and features of frozen image encoders can be
+pose is moved with it (and ``Observation.points``, when the observation carries its cloud). Images
+and depth maps are unchanged, so the point cloud each pixel unprojects to moves exactly as the
+target does, and features of frozen image encoders can be
 cached across augmentations. Proprioception (joint positions, gripper) is left as it is.
 """
 
@@ -99,4 +100,7 @@ class SE3Augmentation:
         new_xyz = torch.einsum("bij,bj->bi", rot, target_xyz) + trans  # (B, 3)
         new_quat = matrix_to_quat(rot @ quat_to_matrix(target_quat))  # (B, 4)
         cams = torch.einsum("bij,bvjk->bvik", motion, obs.cam_to_world)  # (B, V, 4, 4)
-        return replace(obs, cam_to_world=cams), new_xyz, new_quat, pending
+        points = obs.points
+        if points is not None:  # a cloud carried explicitly (e.g. noisy) moves with the cameras
+            points = torch.einsum("bij,bvjhw->bvihw", rot, points) + trans[:, None, :, None, None]
+        return replace(obs, cam_to_world=cams, points=points), new_xyz, new_quat, pending
