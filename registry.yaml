@@ -1,6 +1,7 @@
 # Named configurations. Every entry cites the paper table and row it reproduces.
-# Resolution: base -> override -> ablate -> preset -> --set -> validate (see
-# src/spatialactor_core/config/registry_file.py). `spatialactor registry show NAME` prints the result.
+# Resolution: base -> override -> ablate -> preset -> --set -> validate, in one function
+# (src/spatialactor_core/resolve.py; the schema of this file: config/registry_specs.py).
+# `spatialactor registry show NAME` prints the result.
 schema: 1
 
 presets:

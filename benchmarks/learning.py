@@ -40,7 +40,7 @@ render the moved cloud again (``spatialactor_core.render``)."""
 
 def curve(cat: Any, name: str, sets: list[str], args: argparse.Namespace, data: Path, heldout: Path) -> list[dict[str, Any]]:
     """Train one variant and evaluate it at every milestone."""
-    from spatialactor_core.checkpoint import load_policy
+    from spatialactor_core.checkpoints import load_policy
     from spatialactor_core.data.dataset import KeyframeDataset
     from spatialactor_core.experiments import evaluate_run
     from spatialactor_core.offline import keyframe_errors
@@ -147,9 +147,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from spatialactor_core import Catalog
     from spatialactor_core.data.dataset import KeyframeDataset
-    from spatialactor_core.experiments import _machine, ensure_demos
+    from spatialactor_core.experiments import ensure_demos
+    from spatialactor_core.experiments.report import machine as _machine
     from spatialactor_core.offline import task_mean_errors
-    from spatialactor_core.sim.suites import suite_task_ids
+    from spatialactor_core.suites import suite_task_ids
 
     cat = Catalog.discover()
     data = ensure_demos(args.suite, args.per_variation, args.data_root, args.workers)

@@ -36,7 +36,7 @@ def main() -> None:
 
     from spatialactor_core.sim.evaluate import evaluate
     from spatialactor_core.sim.policies import OraclePolicy
-    from spatialactor_core.sim.suites import suite_task_ids
+    from spatialactor_core.suites import suite_task_ids
 
     rows = []
     load0 = os.getloadavg()[0]

@@ -32,7 +32,7 @@ def main() -> int:
 
     from spatialactor_core import Catalog
     from spatialactor_core.data.dataset import KeyframeDataset, collate
-    from spatialactor_core.experiments import _machine
+    from spatialactor_core.experiments.report import machine as _machine
     from spatialactor_core.training.augment import SE3Augmentation
     from spatialactor_core.training.targets import make_target
 

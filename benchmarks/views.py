@@ -41,7 +41,7 @@ def main() -> int:
     from spatialactor_core import Catalog
     from spatialactor_core.config.base import VirtualViewsConfig
     from spatialactor_core.data.dataset import KeyframeDataset, collate
-    from spatialactor_core.experiments import _machine
+    from spatialactor_core.experiments.report import machine as _machine
     from spatialactor_core.render import VirtualViews
     from spatialactor_core.training.targets import make_target
     from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS

@@ -16,6 +16,23 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--device", default=os.environ.get("SPATIALACTOR_TEST_DEVICE", "cpu"), help="torch device for tests")
 
 
+@pytest.fixture(autouse=True)
+def _annotation_checks(request: pytest.FixtureRequest):
+    """The jaxtyping/beartype hook (``--jaxtyping-packages`` in pyproject.toml) checks every annotation;
+    a ``hostile`` test switches it off, since it hands the code what the annotations forbid on purpose
+    to test the checks that production runs (without the hook)."""
+    if request.node.get_closest_marker("hostile") is None:
+        yield
+        return
+    import jaxtyping
+
+    jaxtyping.config.update("jaxtyping_disable", True)
+    try:
+        yield
+    finally:
+        jaxtyping.config.update("jaxtyping_disable", False)
+
+
 @pytest.fixture
 def device(request: pytest.FixtureRequest) -> str:
     return request.config.getoption("--device")

@@ -9,26 +9,24 @@
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 import pluggy
 from pydantic import ValidationError
 
-from .config.base import SLOTS, ComponentConfig, PipelineConfig, Slot, WeightsRef, config_hash
+from .config.base import SLOTS, ComponentConfig, PipelineConfig, Slot, WeightsRef
 from .config.experiment import ExperimentConfig
-from .config.registry_file import RegistryFile, apply_sets, deep_merge
-from .errors import ConfigError, PluginError, RegistryError, WeightsError
+from .config.registry_file import RegistryFile
+from .errors import ConfigError, PluginError, RegistryError, SpatialActorError, WeightsError
 from .plugins import PluginLoadReport, installed_plugin_names, make_plugin_manager
 from .registry import AblationRegistry, ComponentRegistry, format_validation_error
+from .resolve import Resolved, resolve
 
 __all__ = ["Catalog", "Resolved", "default_registry_path"]
 
 REGISTRY_ENV = "SPATIALACTOR_REGISTRY"
-PRESET_KEYS = frozenset({"base", "model", "kinds", "unlisted_kinds", "data", "train", "eval"})
 AnyConfig = TypeVar("AnyConfig", PipelineConfig, ExperimentConfig)
 
 
@@ -37,31 +35,6 @@ def default_registry_path() -> Path:
     if os.environ.get(REGISTRY_ENV):
         return Path(os.environ[REGISTRY_ENV])
     return Path(__file__).resolve().parents[2] / "registry.yaml"
-
-
-@dataclass(frozen=True)
-class Resolved:
-    """A resolved registry entry and how it was obtained."""
-
-    name: str
-    config: ExperimentConfig
-    toggles: tuple[str, ...]
-    preset: str
-    sets: tuple[str, ...]
-    # the sets an `entry:NAME` in train.init_from is resolved with (None: ``sets``); a table's own
-    # sets (the few-shot data budget) apply to its rows but not to the runs they start from
-    init_sets: tuple[str, ...] | None = None
-
-    @property
-    def hash(self) -> str:
-        """The training identity: everything but the ``eval`` section (more episodes retrain nothing)."""
-        return config_hash(self.config, exclude={"eval"})
-
-    @property
-    def eval_hash(self) -> str:
-        """The evaluation protocol's own hash, without its noise level (each evaluation names the level
-        it runs at): what an evaluation's results directory is keyed by."""
-        return config_hash(self.config.eval, exclude={"noise"})
 
 
 class Catalog:
@@ -85,11 +58,40 @@ class Catalog:
         self._registry_path = registry_path
         self._user_registries = tuple(user_registries)
         self._registry_file: RegistryFile | None = None
-        self._call_each(
+        self._register_each(
             "spatialactor_register_components",
             lambda name: {"registry": self.components.scoped(name, report.distribution(name))},
         )
-        self._call_each("spatialactor_register_ablations", lambda name: {"ablations": self.ablations.scoped(name)})
+        self._register_each("spatialactor_register_ablations", lambda name: {"ablations": self.ablations.scoped(name)})
+
+    def _register_each(self, hook: str, kwargs_for: Any) -> None:
+        """Call a register hook plugin by plugin. A plugin whose hook raises is isolated as one that
+        fails to import is: what it registered is undone, it is unregistered and reported in
+        ``report.failed`` (raised with ``strict``), and the other plugins load. The registrar's own
+        refusals (a duplicate kind, a malformed registration) are raised: they name the plugin and
+        the way out."""
+        for impl in getattr(self.pm.hook, hook).get_hookimpls():  # registration order
+            name = impl.plugin_name
+            kwargs = kwargs_for(name)
+            try:
+                impl.function(**{k: v for k, v in kwargs.items() if k in impl.argnames})
+            except SpatialActorError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - any error of a plugin's own code isolates that plugin
+                dist = next((i.distribution for i in self.report.loaded if i.name == name), None)
+                detail = " ".join(str(exc).split())[:300]
+                err = PluginError(
+                    f"plugin {name!r} (distribution {self.report.distribution(name)}) failed in {hook}: "
+                    f"{type(exc).__name__}: {detail}; it is not loaded (fix it, or skip it with --no-plugin {name})",
+                    plugin=name, distribution=dist,
+                )  # fmt: skip
+                if self.report.strict:
+                    raise err from exc
+                self.components.discard_plugin(name)
+                self.ablations.discard_plugin(name)
+                self.pm.unregister(name=name)
+                self.report.loaded = [i for i in self.report.loaded if i.name != name]
+                self.report.failed.append(err)
 
     @classmethod
     def discover(
@@ -160,49 +162,25 @@ class Catalog:
         preset: str = "paper",
         sets: Sequence[str] = (),
     ) -> Resolved:
-        """Resolve an entry: base -> override -> the entry's ablate -> preset -> sets -> ``ablate``.
+        """Resolve an entry: base -> override -> the entry's ablate -> preset -> sets -> ``ablate``
+        (:func:`spatialactor_core.resolve.resolve`).
 
         The toggles of ``ablate`` (``--disable``) act last, on the config as ``sets`` left it; a slot
-        whose kind a toggle changes is sized by the preset again.
+        whose kind a toggle changes is sized by the preset again. A preset naming an unknown kind is
+        an error, or only a warning while an installed plugin is not loaded (blocked, failed,
+        autoload off): the kind may be that plugin's.
 
         Raises:
             RegistryError: unknown entry, base, toggle, kind or preset; an inheritance cycle.
             ConfigError: an unknown or mistyped field (its path and the entry's file:line), or a
                 toggle of ``ablate`` that changes nothing.
         """
-        rf = self.registry_file
-        raw, toggles = rf.raw_config(name)
-        where = f"{rf.where(name)}: entry {name!r}"
-        cfg = self._validate(raw, where)
-        pipeline = cfg.pipeline
-        for toggle in toggles:
-            pipeline = self.ablations.entry(toggle).apply(pipeline, self)
-        raw = cfg.model_copy(update={"pipeline": pipeline}).model_dump(mode="json")
-        specs = self._preset_chain(preset)
-        raw = self._apply_preset(raw, specs)
-        if sets:
-            raw = apply_sets(raw, sets)
-            where += f" with --set {' '.join(sets)}"
-        cfg = self._validate(raw, where)
-        for toggle in ablate:
-            cfg = self._disable(cfg, toggle, specs, where)
-        return Resolved(name, cfg, (*toggles, *ablate), preset, tuple(sets))
-
-    def _disable(self, cfg: ExperimentConfig, toggle: str, specs: list[dict[str, Any]], where: str) -> ExperimentConfig:
-        """Apply ``toggle`` to a resolved config; a slot whose kind it changes gets the preset's sizes."""
-        entry = self.ablations.entry(toggle)
-        before = cfg.pipeline
-        after = entry.apply(before, self)
-        if after == before:
-            raise ConfigError(f"{where}: --disable {toggle} changes nothing: the config already lacks what it "
-                              f"removes ({entry.doc})")  # fmt: skip
-        raw = cfg.model_copy(update={"pipeline": after}).model_dump(mode="json")
-        for slot in SLOTS:
-            new, old = getattr(after, slot), getattr(before, slot)
-            if new is not None and (old is None or new.kind != old.kind):
-                for spec in specs:
-                    raw["pipeline"][slot] = self._size_slot(slot, raw["pipeline"][slot], spec)
-        return self._validate(raw, f"{where} --disable {toggle}")
+        unloaded = set(installed_plugin_names()) - {i.name for i in self.report.loaded}
+        all_loaded = not (self.report.blocked or self.report.failed or unloaded)
+        return resolve(
+            self.registry_file, name, components=self.components, ablations=self.ablations, composer=self,
+            ablate=ablate, preset=preset, sets=sets, unknown_preset_kinds="error" if all_loaded else "warn",
+        )  # fmt: skip
 
     def config(self, name: str, **kwargs: Any) -> ExperimentConfig:
         """The resolved, validated config of registry entry ``name`` (see :meth:`resolve`)."""
@@ -211,72 +189,6 @@ class Catalog:
     def presets(self) -> list[str]:
         """Preset names: ``paper`` (the entries as written) plus those of the registry file."""
         return sorted({"paper", *self.registry_file.presets})
-
-    def _preset_chain(self, preset: str) -> list[dict[str, Any]]:
-        """The specs of ``preset`` and of the presets it refines (``base``), root first."""
-        presets, path = self.registry_file.presets, self.registry_file.path
-        chain: list[str] = []
-        while preset is not None:
-            if preset == "paper" and preset not in presets:
-                break
-            if preset not in presets:
-                raise RegistryError(f"unknown preset {preset!r}; presets: {', '.join(self.presets())}")
-            if preset in chain:
-                raise RegistryError(f"{path}: preset base cycle: {' -> '.join((*chain[::-1], preset))}")
-            unknown = sorted(set(presets[preset]) - PRESET_KEYS)
-            if unknown:
-                raise ConfigError(f"{path}: preset {preset!r}: unknown key(s) {', '.join(unknown)}")
-            self._check_preset_kinds(preset, presets[preset].get("kinds") or {})
-            chain.insert(0, preset)
-            preset = presets[preset].get("base")
-        return [presets[p] for p in chain]
-
-    def _apply_preset(self, raw: dict[str, Any], specs: list[dict[str, Any]]) -> dict[str, Any]:
-        out = dict(raw)
-        for spec in specs:
-            pipeline = dict(out["pipeline"])
-            for slot in SLOTS:
-                pipeline[slot] = self._size_slot(slot, pipeline.get(slot), spec)
-            pipeline["model"] = deep_merge(pipeline.get("model", {}), spec.get("model") or {})
-            out["pipeline"] = pipeline
-            for section in ("data", "train", "eval"):
-                out[section] = deep_merge(out.get(section, {}), spec.get(section) or {})
-        return out
-
-    def _size_slot(self, slot: Slot, slot_cfg: dict[str, Any] | None, spec: dict[str, Any]) -> dict[str, Any] | None:
-        """A raw slot config sized by one preset: its ``kinds:`` settings for the slot's kind, else with
-        ``unlisted_kinds: tiny`` the settings the kind's own ``tiny()`` sets."""
-        kind = (slot_cfg or {}).get("kind")
-        kinds = spec.get("kinds") or {}
-        if kind in kinds:
-            return deep_merge(slot_cfg, kinds[kind])
-        if kind is not None and spec.get("unlisted_kinds") == "tiny" and kind in self.components.kinds(slot):
-            tiny = self.components.entry(slot, kind).tiny()
-            return deep_merge(slot_cfg, tiny.model_dump(mode="json", exclude_unset=True))
-        return slot_cfg
-
-    def _check_preset_kinds(self, preset: str, kinds: dict[str, Any]) -> None:
-        """A preset's ``kinds:`` may only name registered kinds; while an installed plugin is not
-        loaded (blocked, failed, autoload off) an unknown one may be its, and is only warned about."""
-        known = {slot: self.components.kinds(slot) for slot in SLOTS}
-        unknown = sorted(set(kinds) - {k for names in known.values() for k in names})
-        if not unknown:
-            return
-        listing = "; ".join(f"{slot}: {', '.join(names)}" for slot, names in known.items() if names)
-        msg = (f"{self.registry_file.path}: preset {preset!r}: kinds: unknown kind(s) {', '.join(map(repr, unknown))} "
-               f"(a kind of no slot); known kinds: {listing}")  # fmt: skip
-        unloaded = sorted(set(installed_plugin_names()) - {i.name for i in self.report.loaded})
-        if not (self.report.blocked or self.report.failed or unloaded):
-            raise RegistryError(msg)
-        warnings.warn(f"{msg}; it may be a kind of a plugin not loaded", stacklevel=4)
-
-    def _validate(self, raw: dict[str, Any], where: str) -> ExperimentConfig:
-        try:
-            return ExperimentConfig.model_validate(raw, context={"registry": self.components})
-        except ValidationError as exc:
-            raise ConfigError(f"{where}: {format_validation_error(exc)}") from None
-        except (ConfigError, RegistryError) as exc:
-            raise type(exc)(f"{where}: pipeline.{exc}") from None
 
     # -- composition ----------------------------------------------------------------------------
 
@@ -310,14 +222,13 @@ class Catalog:
         """A local directory for ``ref`` through the ``spatialactor_resolve_weights`` hook.
 
         Raises:
-            WeightsError: no plugin found it; the message says where the built-in resolver looked.
+            WeightsError: no plugin found it; the built-in resolver, asked last, says where it looked.
         """
         path = self.pm.hook.spatialactor_resolve_weights(ref=ref)
         if path is None:
-            from spatialactor_builtins.weights import WEIGHTS_ENV, candidate_dirs
-
-            looked = ", ".join(str(p) for p in candidate_dirs(ref)) or f"nowhere (set {WEIGHTS_ENV} or weights.path)"
-            raise WeightsError(f"weights {ref.name!r} not found locally; looked in: {looked}")
+            resolvers = [impl.plugin_name for impl in self.pm.hook.spatialactor_resolve_weights.get_hookimpls()]
+            raise WeightsError(f"weights {ref.name!r} not found locally by any resolver "
+                               f"({', '.join(resolvers) or 'none registered'})")  # fmt: skip
         return Path(path)
 
     def build(self, cfg: PipelineConfig | ExperimentConfig) -> Any:

@@ -1,33 +1,38 @@
-"""The ``spatialactor`` command line: parse, build a Catalog, call the Python API, print."""
+"""The ``spatialactor`` command line: parse, build a Catalog, call the Python API, print.
+
+Every subcommand comes from a ``spatialactor_add_commands`` hook implementation, the core's own
+as well as plugins' (the way pytest registers its own options): this module's (``plugins``,
+``check``, ``registry``, ``ablate``, ``fields``), then those of the simulation, training,
+experiments and quickstart modules (:data:`CORE_COMMANDS`), then the installed plugins'.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import yaml
 
+from . import quickstart
+from .catalog import Resolved
+from .cli_args import add_resolution_args, add_run_args, catalog_from_args
 from .config.registry_file import flatten
 from .errors import PluginError, SpatialActorError
-from .training.cli import add_resolution_args, add_run_args
+from .experiments import cli as experiment_commands
+from .hookspecs import hookimpl
+from .plugins import make_plugin_manager
+from .sim import cli as sim_commands
+from .training import cli as train_commands
 
-__all__ = ["main"]
+__all__ = ["CORE_COMMANDS", "build_parser", "main", "spatialactor_add_commands"]
 
 EXIT_ERROR = 2
 EXIT_FAILED = 1  # a check failed (``check``), or a plugin failed to load (``plugins``)
-
-
-def catalog_from_args(args: argparse.Namespace) -> Any:
-    """The Catalog for the global options (``--no-plugin``, ``--strict``, ``--registry``)."""
-    from .catalog import Catalog
-
-    cat = Catalog.discover(blocked=args.no_plugin, strict=args.strict, user_registries=args.registry)
-    for err in cat.report.failed:
-        print(f"warning: {err}", file=sys.stderr)
-    return cat
 
 
 # -- plugins -----------------------------------------------------------------------------------
@@ -40,7 +45,8 @@ def cmd_plugins(args: argparse.Namespace) -> int:
         print(f"  {info.name:<16} {info.distribution} {info.version}  ({info.module})")
     for name in cat.report.blocked:
         print(f"  {name:<16} blocked")
-    for err in cat.report.failed:
+    failed = [*cat.report.failed, *getattr(args, "command_failures", [])]
+    for err in failed:
         print(f"  FAILED: {err}")
     print("kinds:")
     from .config.base import SLOTS
@@ -51,7 +57,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     print("ablation toggles:")
     for toggle in cat.ablations:
         print(f"  {toggle.name:<10} [{toggle.plugin}] {toggle.doc}")
-    return EXIT_FAILED if cat.report.failed else 0
+    return EXIT_FAILED if failed else 0
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -74,15 +80,14 @@ def cmd_registry_list(args: argparse.Namespace) -> int:
     rf = cat.registry_file
     for name in cat.entries():
         entry = rf.entries[name]
-        paper = entry.paper or {}
-        cite = f"{paper.get('table', '-')}: {paper.get('row', '-')}" if paper else "-"
+        cite = f"{entry.paper.table}: {entry.paper.row}" if entry.paper else "-"
         base = f"base={entry.base}" if entry.base else "root"
         toggles = f" ablate={entry.ablate}" if entry.ablate else ""
         print(f"{name:<28} {base:<24}{toggles}  [{cite}]")
     return 0
 
 
-def _dump(resolved: Any) -> str:
+def _dump(resolved: Resolved) -> str:
     body = resolved.config.model_dump(mode="json")
     header = {"name": resolved.name, "hash": resolved.hash, "preset": resolved.preset, "ablate": list(resolved.toggles)}
     if resolved.sets:
@@ -164,41 +169,17 @@ def cmd_fields(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- parser ------------------------------------------------------------------------------------
-
-def _plugin_commands(sub: Any, argv: Sequence[str] | None) -> None:
-    """Subcommands contributed by plugins through ``spatialactor_add_commands``."""
-    from .plugins import make_plugin_manager
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    blocked = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--no-plugin"]
-    pm, _ = make_plugin_manager(blocked=blocked)
-    for impl in pm.hook.spatialactor_add_commands.get_hookimpls():
-        try:
-            impl.function(subparsers=sub)
-        except argparse.ArgumentError as exc:
-            raise PluginError(f"plugin {impl.plugin_name!r} adds a command that clashes: {exc}") from None
+# -- parser ----------------------------------------------------------------------------------
 
 
-def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="spatialactor",
-        description="SpatialActor: robust 3D-aware manipulation policies as a plugin framework.",
-    )
-    parser.add_argument("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
-    parser.add_argument("--no-plugin", action="append", default=[], metavar="NAME", help="Do not load plugin NAME.")
-    parser.add_argument("--strict", action="store_true", help="Fail if any plugin fails to import.")
-    parser.add_argument("--registry", type=_path, action="append", default=[], metavar="FILE",
-                        help="A registry file that extends the project's registry.yaml (repeatable; a name it "
-                        "shares with the project's needs `replace: true`). $SPATIALACTOR_REGISTRY replaces "
-                        "the project's file.")  # fmt: skip
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("plugins", help="List plugins, their versions, kinds per slot and ablation toggles "
-                       "(exit status 1 if a plugin failed to load).")  # fmt: skip
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """The Catalog's commands: ``plugins``, ``check``, ``registry``, ``ablate`` and ``fields``."""
+    p = subparsers.add_parser("plugins", help="List plugins, their versions, kinds per slot and ablation toggles "
+                              "(exit status 1 if a plugin failed to load).")  # fmt: skip
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser(
+    p = subparsers.add_parser(
         "check",
         help="Run the kind contract on installed kinds (PASS/FAIL each; exit status 1 on a FAIL).",
         description="Check KINDs (KIND or SLOT.KIND), the kinds of distribution --dist, or, with neither, "
@@ -209,7 +190,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--dist", default=None, metavar="NAME", help="Check the kinds of this installed distribution.")
     p.set_defaults(func=cmd_check)
 
-    reg = sub.add_parser("registry", help="Named configurations of registry.yaml.")
+    reg = subparsers.add_parser("registry", help="Named configurations of registry.yaml.")
     reg_sub = reg.add_subparsers(dest="registry_command", required=True, metavar="ACTION")
     p = reg_sub.add_parser("list", help="Every entry with its base, toggles and paper table/row.")
     p.set_defaults(func=cmd_registry_list)
@@ -219,7 +200,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     add_resolution_args(p)
     p.set_defaults(func=cmd_registry_show)
 
-    p = sub.add_parser(
+    p = subparsers.add_parser(
         "ablate",
         help="Apply ablation toggles to an entry; with --dry-run print the result and what changed.",
         description="Resolve NAME (with --preset and --set), apply each --disable TOGGLE in order to "
@@ -235,30 +216,68 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     add_run_args(p, data_required=False)
     p.set_defaults(func=cmd_ablate)
 
-    p = sub.add_parser("fields", help="Describe the fields of model/data/train/eval or of a kind (SLOT.KIND).")
+    p = subparsers.add_parser("fields", help="Describe the fields of model/data/train/eval or of a kind (SLOT.KIND).")
     p.add_argument("target", help="model, data, train, eval, or SLOT.KIND such as fusion.sgm_gate.")
     p.set_defaults(func=cmd_fields)
 
-    for add in _extra_subcommands():
-        add(sub)
-    _plugin_commands(sub, argv)
+
+CORE_COMMANDS: tuple[tuple[str, ModuleType], ...] = (
+    ("core_commands", sys.modules[__name__]),
+    ("sim_commands", sim_commands),
+    ("train_commands", train_commands),
+    ("experiment_commands", experiment_commands),
+    ("quickstart_commands", quickstart),
+)
+"""The core's command plugins, registered before the installed plugins, in this order."""
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser: the global options, then the commands of every ``spatialactor_add_commands``
+    implementation in registration order (the core's first; ``--no-plugin NAME`` in ``argv`` skips
+    a plugin's).
+
+    A plugin whose hook raises anything else loses its commands only: it is warned about, listed as
+    FAILED by ``spatialactor plugins`` (``command_failures`` of the parsed arguments), and raised
+    with ``--strict``.
+
+    Raises:
+        PluginError: a plugin adds a command whose name is taken (the plugin is named).
+    """
+    parser = argparse.ArgumentParser(
+        prog="spatialactor",
+        description="SpatialActor: robust 3D-aware manipulation policies as a plugin framework.",
+    )
+    parser.add_argument("--debug", action="store_true", help="Show tracebacks instead of one-line errors.")
+    parser.add_argument("--no-plugin", action="append", default=[], metavar="NAME", help="Do not load plugin NAME.")
+    parser.add_argument("--strict", action="store_true", help="Fail if any plugin fails to import.")
+    parser.add_argument("--registry", type=Path, action="append", default=[], metavar="FILE",
+                        help="A registry file that extends the project's registry.yaml (repeatable; a name it "
+                        "shares with the project's needs `replace: true`). $SPATIALACTOR_REGISTRY replaces "
+                        "the project's file.")  # fmt: skip
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    blocked = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--no-plugin"]
+    pm, _ = make_plugin_manager(blocked=blocked, extra=CORE_COMMANDS)
+    failures: list[PluginError] = []
+    for impl in pm.hook.spatialactor_add_commands.get_hookimpls():
+        try:
+            impl.function(subparsers=sub)
+        except argparse.ArgumentError as exc:
+            raise PluginError(f"plugin {impl.plugin_name!r} adds a command that clashes: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - one plugin's broken hook must not take every command down
+            name = impl.plugin_name
+            detail = " ".join(str(exc).split())[:300]
+            err = PluginError(
+                f"plugin {name!r} failed in spatialactor_add_commands: {type(exc).__name__}: {detail}; "
+                f"its commands are missing (fix it, or skip it with --no-plugin {name})",
+                plugin=name,
+            )
+            if "--strict" in argv:
+                raise err from exc
+            failures.append(err)
+            print(f"warning: {err}", file=sys.stderr)
+    parser.set_defaults(command_failures=failures)  # `spatialactor plugins` lists them
     return parser
-
-
-def _extra_subcommands() -> list[Callable[[Any], None]]:
-    """Subcommands that live beside their subsystem (simulation, training)."""
-    from .sim.cli import add_subcommands as sim_commands
-    from .experiments import add_subcommands as experiment_commands
-    from .quickstart import add_subcommands as quickstart_commands
-    from .training.cli import add_subcommands as train_commands
-
-    return [sim_commands, train_commands, experiment_commands, quickstart_commands]
-
-
-def _path(text: str) -> Any:
-    from pathlib import Path
-
-    return Path(text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -15,7 +15,7 @@ from typing import Any
 import pluggy
 
 from .config.base import WeightsRef
-from .registry import AblationRegistry, ComponentRegistry
+from .registry import AblationRegistrar, ComponentRegistrar
 
 __all__ = [
     "PROJECT",
@@ -34,7 +34,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 
 
 @hookspec
-def spatialactor_register_components(registry: ComponentRegistry) -> None:
+def spatialactor_register_components(registry: ComponentRegistrar) -> None:
     """Add component kinds with ``registry.add(ConfigCls, build=..., tiny=...)``.
 
     ``ConfigCls`` subclasses one slot's base config and narrows ``kind`` to a single Literal.
@@ -48,7 +48,7 @@ def spatialactor_register_components(registry: ComponentRegistry) -> None:
 
 
 @hookspec
-def spatialactor_register_ablations(ablations: AblationRegistry) -> None:
+def spatialactor_register_ablations(ablations: AblationRegistrar) -> None:
     """Add named ablation toggles with ``ablations.add(name, fn, paper=...)``.
 
     ``fn(cfg, catalog) -> cfg`` must be pure, and its docstring is the single statement of what the
@@ -77,7 +77,9 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     Call ``subparsers.add_parser(name, help=...)`` and set ``func`` with ``set_defaults``: the
     handler gets the parsed arguments and returns an exit status. It may raise
     ``SpatialActorError`` for bad input (printed as one line, exit status 2). Keep imports inside
-    the handler. A command name that is already taken fails with an error naming the plugin.
+    the handler. A command name that is already taken fails with an error naming the plugin. The
+    core adds its own commands through this hook too, before any plugin (``spatialactor_core.cli``);
+    ``spatialactor_core.cli_args`` has the options they share.
 
     :param subparsers: the ``spatialactor`` parser's subcommand group.
     """

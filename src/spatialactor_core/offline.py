@@ -19,10 +19,9 @@ from jaxtyping import Float
 from torch import Tensor
 
 from .atomic import atomic_write_text
+from .seeds import OFFLINE_SEED
 
-__all__ = ["OFFLINE_SEED", "keyframe_errors", "offline_eval_run", "quat_angle_deg", "task_mean_errors"]
-
-OFFLINE_SEED = 0  # the noise draws of the offline evaluation (the same for every row)
+__all__ = ["keyframe_errors", "offline_eval_run", "quat_angle_deg", "task_mean_errors"]
 
 
 def quat_angle_deg(q1: Float[Tensor, "B 4"], q2: Float[Tensor, "B 4"]) -> Float[Tensor, " B"]:
@@ -69,7 +68,7 @@ def keyframe_errors(policy: Any, dataset: Any, noise: str | None, *, batch_size:
 def offline_eval_run(checkpoint: Path, run_dir: Path, data_dir: Path, noise: str, catalog: Any) -> dict[str, Any]:
     """:func:`keyframe_errors` of a checkpoint on ``data_dir``, cached in ``<run_dir>/offline-<noise>.json``
     (keyed by checkpoint and dataset, so a re-run re-uses it and a new checkpoint recomputes it)."""
-    from .checkpoint import load_policy
+    from .checkpoints import load_policy
     from .data.dataset import KeyframeDataset
 
     out = Path(run_dir) / f"offline-{noise}.json"

@@ -52,6 +52,8 @@ class PluginLoadReport:
     loaded: list[PluginInfo] = field(default_factory=list)
     blocked: list[str] = field(default_factory=list)
     failed: list[PluginError] = field(default_factory=list)
+    strict: bool = False
+    """Whether a plugin that fails (to import, or in a register hook) is raised instead of reported."""
 
     def distribution(self, plugin: str) -> str:
         """``'<distribution> <version>'`` of a loaded plugin, for error messages."""
@@ -93,7 +95,7 @@ def make_plugin_manager(
             raise PluginError(f"--no-plugin {name!r}: no plugin has that name; plugins: {', '.join(sorted(available))}")
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    report = PluginLoadReport()
+    report = PluginLoadReport(strict=strict)
     for name in blocked:
         pm.set_blocked(name)
         report.blocked.append(name)

@@ -1,4 +1,4 @@
-"""A trained policy as an evaluation policy (``reset`` / ``act``), loaded from a checkpoint path."""
+"""A trained policy as an evaluation policy (``reset`` / ``act``), loaded through :mod:`.checkpoints`."""
 
 from __future__ import annotations
 
@@ -9,49 +9,43 @@ from typing import Any
 
 import torch
 
-from .errors import WeightsError
+from .catalog import Catalog
+from .checkpoints import find_checkpoint, load_policy, read_model_config
 from .interfaces.types import Action, Observation
+from .pipeline import SpatialActorPolicy
 from .workspace import format_bounds, on_faces
 
-__all__ = ["LearnedPolicy", "camera_rig_of", "find_checkpoint", "load_policy"]
-
-
-def find_checkpoint(path: str | Path) -> Path:
-    """A policy checkpoint directory: ``path`` itself, or the latest checkpoint of a run directory.
-
-    Raises:
-        WeightsError: neither (the path is named).
-    """
-    from .training.checkpoints import latest_checkpoint
-
-    path = Path(path)
-    if (path / "config.json").is_file():
-        return path
-    latest = latest_checkpoint(path)
-    if latest is not None:
-        return latest
-    raise WeightsError(f"{path}: not a policy checkpoint (no config.json) nor a run directory (no checkpoints/latest)")
+__all__ = ["LearnedPolicy", "camera_rig_of"]
 
 
 def camera_rig_of(checkpoint: Path) -> dict[str, Any]:
     """The camera rig a checkpoint was trained with: its views and square image size."""
-    from .checkpoint import read_checkpoint_config
-
-    model = read_checkpoint_config(checkpoint)[0].get("model", {})
-    size = int(model.get("image_size", 128))
-    return {"views": tuple(model.get("views", ("front", "left_shoulder", "right_shoulder", "wrist"))), "width": size,
-            "height": size}  # fmt: skip
+    model = read_model_config(checkpoint)
+    return {"views": model.views, "width": model.image_size, "height": model.image_size}
 
 
 class LearnedPolicy:
     """Runs a :class:`~spatialactor_core.pipeline.SpatialActorPolicy` in evaluation."""
 
-    def __init__(self, policy: torch.nn.Module, device: str | torch.device = "cpu") -> None:
+    def __init__(self, policy: SpatialActorPolicy, device: str | torch.device = "cpu") -> None:
         self.policy = policy.to(device).eval()
         self.device = torch.device(device)
         self.bounds = policy.config.model.workspace_bounds
         self.on_faces = 0
         """Predicted points so far that lie on a face of the workspace box (evaluation reports them)."""
+
+    @classmethod
+    def load(cls, path: str | Path, catalog: Catalog | None = None, device: str | None = None) -> LearnedPolicy:
+        """A checkpoint (or a run directory's latest checkpoint) as an evaluation policy, its kinds
+        from ``catalog`` (default: every installed plugin) and on ``device`` (default: cuda if any).
+
+        Raises:
+            WeightsError: not a checkpoint nor a run directory, or a corrupt one (see
+                :func:`~spatialactor_core.checkpoints.load_policy`).
+        """
+        cat = catalog or Catalog.discover()
+        module = load_policy(find_checkpoint(path), cat.components, cat.resolve_weights)
+        return cls(module, device or ("cuda" if torch.cuda.is_available() else "cpu"))
 
     def reset(self, task: str, instruction: str) -> None:
         """Nothing to reset: the policy is a function of the current observation."""
@@ -80,12 +74,3 @@ class LearnedPolicy:
             ignore_collision=action.ignore_collision.cpu(),
         )
 
-
-def load_policy(path: str | Path, catalog: Any = None, device: str | None = None) -> LearnedPolicy:
-    """Load a checkpoint (or a run directory's latest checkpoint) as an evaluation policy."""
-    from .catalog import Catalog
-    from .checkpoint import load_policy as load_module
-
-    cat = catalog or Catalog.discover()
-    module = load_module(find_checkpoint(path), cat.components, cat.resolve_weights)
-    return LearnedPolicy(module, device or ("cuda" if torch.cuda.is_available() else "cpu"))

@@ -14,7 +14,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_subcommands", "run_quickstart"]
+from .catalog import Catalog
+from .cli_args import catalog_from_args
+from .hookspecs import hookimpl
+
+__all__ = ["cmd_quickstart", "run_quickstart", "spatialactor_add_commands"]
 
 ENTRY = "spatialactor"
 
@@ -28,43 +32,37 @@ def run_quickstart(
     episodes: int = 20,
     seeds: tuple[int, ...] = (0,),
     workers: int = 2,
-    catalog: Any = None,
+    catalog: Catalog | None = None,
 ) -> dict[str, Any]:
     """Run demos -> train -> evaluate (learned and random); return the summary table rows."""
-    from .catalog import Catalog
     from .policy_io import LearnedPolicy, camera_rig_of
     from .sim.demos import generate_demos
-    from .sim.evaluate import evaluate
+    from .sim.evaluate import checkpoint_identity, evaluate
     from .sim.policies import RandomPolicy
     from .tracking import Tracker, default_tracking_uri
     from .training.trainer import train
 
     cat = catalog or Catalog.discover()
     out = Path(out)
+    resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers)
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
     demos = generate_demos(suite, per_variation, out / "demos", workers=workers)
     print(f"      {demos['episodes']} episodes on disk ({demos['failed_attempts']} failed attempts this run)")
 
-    warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
-    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.warmup_steps={warmup}",
-            f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}", f"eval.episodes={episodes}",
-            f"eval.seeds={list(seeds)}"]  # fmt: skip
-    resolved = cat.resolve(ENTRY, preset="tiny", sets=sets)
     print(f"[2/3] training {ENTRY} (preset tiny, {resolved.hash}) for {steps} steps")
     result = train(cat, resolved, data_dir=out / "demos", runs_dir=out / "runs", resume=True)
     first, last = result.losses[0]["total"], result.losses[-1]["total"]
     print(f"      loss {first:.3f} -> {last:.3f}; checkpoint {result.checkpoint}")
 
     print(f"[3/3] evaluating on {suite!r}: {episodes} episodes x seeds {list(seeds)}")
-    from .checkpoint import load_policy
-
     def learned() -> LearnedPolicy:
-        return LearnedPolicy(load_policy(result.checkpoint, cat.components, cat.resolve_weights))
+        return LearnedPolicy.load(result.checkpoint, cat, device="cpu")
 
     summaries = {
         "spatialactor (tiny, trained)": evaluate(learned, suite, episodes, seeds, out_dir=out / "eval" / "learned",
                                                  policy_name=f"checkpoint:{result.checkpoint}", videos=1,
+                                                 policy_id=checkpoint_identity(result.checkpoint),
                                                  camera_rig=camera_rig_of(result.checkpoint)),
         "random": evaluate(lambda: RandomPolicy(seed=0), suite, episodes, seeds, out_dir=out / "eval" / "random",
                            policy_name="random"),
@@ -84,6 +82,41 @@ def run_quickstart(
     print(table)
     print(f"done in {time.monotonic() - t0:.0f} s; results in {out}; mlflow: {tracker.tracking_uri} (run {tracker.run_id})")
     return summaries
+
+
+def _checked_arguments(
+    cat: Catalog, out: Path, suite: str, per_variation: int, steps: int, episodes: int, seeds: tuple[int, ...],
+    workers: int,
+) -> Any:
+    """Every argument checked, and the training config resolved, before any demo is generated.
+
+    Raises:
+        ConfigError: naming the option at fault (``--out`` a file or read-only, an unknown suite or
+            task, a count below 1, a config that does not resolve).
+    """
+    from .errors import ConfigError
+    from .outdirs import check_output_dir
+    from .suites import suite_task_ids
+
+    for flag, value in (("--per-variation", per_variation), ("--steps", steps), ("--episodes", episodes),
+                        ("--workers", workers)):  # fmt: skip
+        if value < 1:
+            raise ConfigError(f"quickstart: {flag} must be >= 1, got {value}")
+    if not seeds:
+        raise ConfigError("quickstart: --seeds needs at least one seed")
+    check_output_dir(out, "quickstart --out")
+    try:
+        task_ids = suite_task_ids(suite)
+        from .sim.demos import require_tasks
+
+        require_tasks(task_ids, suite)
+    except ValueError as exc:
+        raise ConfigError(f"quickstart: {exc}") from None
+    warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
+    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.warmup_steps={warmup}",
+            f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}", f"eval.episodes={episodes}",
+            f"eval.seeds={list(seeds)}"]  # fmt: skip
+    return cat.resolve(ENTRY, preset="tiny", sets=sets)
 
 
 def _slug(text: str) -> str:
@@ -115,17 +148,23 @@ def _plot(summaries: dict[str, dict[str, Any]], path: Path) -> None:
 
 
 def cmd_quickstart(args: argparse.Namespace) -> int:
-    from .cli import catalog_from_args
+    """Handler of ``spatialactor quickstart``; the simulation's refusals (a corrupt manifest, ...)
+    become one-line errors."""
+    from .errors import ConfigError
 
-    run_quickstart(
-        args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps, episodes=args.episodes,
-        seeds=tuple(args.seeds), workers=args.workers, catalog=catalog_from_args(args),
-    )  # fmt: skip
+    try:
+        run_quickstart(
+            args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps, episodes=args.episodes,
+            seeds=tuple(args.seeds), workers=args.workers, catalog=catalog_from_args(args),
+        )  # fmt: skip
+    except ValueError as exc:
+        raise ConfigError(f"quickstart: {exc}") from None
     return 0
 
 
-def add_subcommands(sub: Any) -> None:
-    p = sub.add_parser("quickstart", help="Demos -> train the tiny preset -> evaluate against random, on the CPU.")
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("quickstart", help="Demos -> train the tiny preset -> evaluate against random, on the CPU.")
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="Output directory (resumable).")
     p.add_argument("--suite", default="smoke", help="Task suite.")
     p.add_argument("--per-variation", type=int, default=16, help="Demonstrations per task variation.")

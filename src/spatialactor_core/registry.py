@@ -9,20 +9,20 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any, Union, get_args
+from typing import Annotated, Any, Protocol, Union, get_args, runtime_checkable
 
 from pydantic import Field, TypeAdapter, ValidationError
 from torch import nn
 
+from .build import BuildContext
 from .config.base import SLOT_BASES, SLOTS, ComponentConfig, PipelineConfig, Slot
 from .errors import ConfigError, RegistryError
 from .interfaces import ActionHead, DepthExpert, FusionGate, GeometryEncoder, PositionEncoding, SemanticEncoder
 
-if TYPE_CHECKING:  # pragma: no cover - annotations only
-    from .build import BuildContext
-    from .catalog import Catalog
-
-__all__ = ["SLOT_INTERFACES", "AblationRegistry", "ComponentRegistry", "KindEntry", "ToggleEntry"]
+__all__ = [
+    "SLOT_INTERFACES", "AblationRegistrar", "AblationRegistry", "ComponentRegistrar", "ComponentRegistry", "Composer",
+    "KindEntry", "ToggleEntry",
+]  # fmt: skip
 
 SLOT_INTERFACES: dict[Slot, type[nn.Module]] = {
     "semantic": SemanticEncoder,
@@ -60,9 +60,9 @@ class ComponentRegistry:
         self._kinds: dict[Slot, dict[str, KindEntry]] = {slot: {} for slot in SLOTS}
         self._adapters: dict[Slot, TypeAdapter[Any]] = {}
 
-    def scoped(self, plugin: str, distribution: str = "<unknown>") -> _ScopedComponents:
+    def scoped(self, plugin: str, distribution: str = "<unknown>") -> ComponentRegistrar:
         """A registrar that records ``plugin`` (of ``distribution``) as the owner of what it adds."""
-        return _ScopedComponents(self, plugin, distribution)
+        return ComponentRegistrar(self, plugin, distribution)
 
     def add(
         self,
@@ -110,6 +110,13 @@ class ComponentRegistry:
         )
         self._adapters.pop(slot, None)
 
+    def discard_plugin(self, plugin: str) -> None:
+        """Forget every kind ``plugin`` registered (its register hook failed part-way)."""
+        for slot, kinds in self._kinds.items():
+            for kind in [k for k, e in kinds.items() if e.plugin == plugin]:
+                del kinds[kind]
+                self._adapters.pop(slot, None)
+
     def kinds(self, slot: Slot) -> list[str]:
         """Registered kind names of ``slot``, sorted."""
         return sorted(self._kinds[slot])
@@ -147,7 +154,7 @@ class ComponentRegistry:
         except ValidationError as exc:
             raise ConfigError(format_validation_error(exc, prefix=slot)) from None
 
-    def adapter(self, slot: Slot) -> TypeAdapter[Any]:
+    def adapter(self, slot: Slot) -> TypeAdapter:
         """A discriminated-union ``TypeAdapter`` over the slot's registered kinds (for schemas)."""
         if slot not in self._adapters:
             classes = tuple(self._kinds[slot][k].config_cls for k in self.kinds(slot))
@@ -158,8 +165,9 @@ class ComponentRegistry:
         return self._adapters[slot]
 
 
-class _ScopedComponents:
-    """The registrar handed to one plugin's ``spatialactor_register_components``."""
+class ComponentRegistrar:
+    """The registrar handed to one plugin's ``spatialactor_register_components``: what it adds is
+    recorded as that plugin's."""
 
     def __init__(self, registry: ComponentRegistry, plugin: str, distribution: str) -> None:
         self._registry, self.plugin, self.distribution = registry, plugin, distribution
@@ -217,7 +225,17 @@ def _checked_tiny(entry: KindEntry) -> Callable[[], ComponentConfig]:
     return tiny
 
 
-Toggle = Callable[[PipelineConfig, "Catalog"], PipelineConfig]
+@runtime_checkable
+class Composer(Protocol):
+    """What an ablation toggle receives besides the config: the registered kinds and re-validating
+    composition (a :class:`~spatialactor_core.catalog.Catalog` is one)."""
+
+    components: ComponentRegistry
+
+    def replace(self, cfg: PipelineConfig, **slots: ComponentConfig | None) -> PipelineConfig: ...
+
+
+Toggle = Callable[[PipelineConfig, Composer], PipelineConfig]
 
 
 @dataclass(frozen=True)
@@ -241,9 +259,9 @@ class AblationRegistry:
     def __init__(self) -> None:
         self._toggles: dict[str, ToggleEntry] = {}
 
-    def scoped(self, plugin: str) -> _ScopedAblations:
+    def scoped(self, plugin: str) -> AblationRegistrar:
         """A registrar that records ``plugin`` as the owner of what it adds."""
-        return _ScopedAblations(self, plugin)
+        return AblationRegistrar(self, plugin)
 
     def add(self, name: str, apply: Toggle, *, paper: str, plugin: str = "<direct>") -> None:
         """Register toggle ``name``.
@@ -258,6 +276,11 @@ class AblationRegistry:
         if not (apply.__doc__ or "").strip():
             raise RegistryError(f"plugin {plugin!r}: toggle {name!r} needs a docstring saying what it removes")
         self._toggles[name] = ToggleEntry(name, apply, paper, plugin)
+
+    def discard_plugin(self, plugin: str) -> None:
+        """Forget every toggle ``plugin`` registered (its register hook failed part-way)."""
+        for name in [n for n, t in self._toggles.items() if t.plugin == plugin]:
+            del self._toggles[name]
 
     def names(self) -> list[str]:
         """Registered toggle names, sorted."""
@@ -279,8 +302,9 @@ class AblationRegistry:
         return (self._toggles[n] for n in self.names())
 
 
-class _ScopedAblations:
-    """The registrar handed to one plugin's ``spatialactor_register_ablations``."""
+class AblationRegistrar:
+    """The registrar handed to one plugin's ``spatialactor_register_ablations``: what it adds is
+    recorded as that plugin's."""
 
     def __init__(self, registry: AblationRegistry, plugin: str) -> None:
         self._registry, self.plugin = registry, plugin

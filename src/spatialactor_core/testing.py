@@ -23,7 +23,7 @@ from .config.base import DepthExpertConfig, ModelConfig, PipelineConfig, Semanti
 from .geometry import pixel_grid
 from .hookspecs import hookimpl
 from .interfaces import ActionTarget, DepthExpert, FeatureSpec, Observation, SemanticEncoder
-from .registry import ComponentRegistry
+from .registry import ComponentRegistrar, ComponentRegistry
 from .workspace import DEFAULT_WORKSPACE_BOUNDS
 
 __all__ = [
@@ -246,7 +246,7 @@ class _TestingPlugin:
     """Registers the test-only kinds; pass it as ``extra=[("testing", TESTING_PLUGIN)]``."""
 
     @hookimpl
-    def spatialactor_register_components(self, registry: ComponentRegistry) -> None:
+    def spatialactor_register_components(self, registry: ComponentRegistrar) -> None:
         registry.add(ConvSemanticConfig, build=_build_conv_semantic, tiny=ConvSemanticConfig.tiny)
         registry.add(FrozenConvExpertConfig, build=_build_frozen_conv_expert, tiny=FrozenConvExpertConfig.tiny)
 
@@ -255,12 +255,14 @@ TESTING_PLUGIN = _TestingPlugin()
 
 
 def tiny_registry() -> ComponentRegistry:
-    """A registry with the built-in kinds and the test-only kinds (no entry points loaded)."""
-    from spatialactor_builtins import plugin as builtins
+    """A registry with the built-in kinds and the test-only kinds (no entry points loaded), filled
+    through the ``spatialactor_register_components`` hook like a Catalog's."""
+    from .plugins import make_plugin_manager
 
+    pm, _ = make_plugin_manager(autoload=False, extra=[("testing", TESTING_PLUGIN)])
     registry = ComponentRegistry()
-    builtins.spatialactor_register_components(registry.scoped("builtins"))
-    TESTING_PLUGIN.spatialactor_register_components(registry.scoped("testing"))
+    for impl in pm.hook.spatialactor_register_components.get_hookimpls():
+        impl.function(registry=registry.scoped(impl.plugin_name))
     return registry
 
 
@@ -285,15 +287,14 @@ def tiny_model_config(**overrides: Any) -> ModelConfig:
 def tiny_pipeline_config(**slots: Any) -> PipelineConfig:
     """The full SpatialActor (SGM gate, 3D rotary, heatmap head) at tiny size; ``slots`` replace
     slot configs (or ``model``) by name, e.g. ``tiny_pipeline_config(depth_expert=None, fusion=...)``."""
-    from spatialactor_builtins.config import DepthResNetConfig, HeatmapSE3Config, Rotary3DConfig, SGMGateConfig
-
+    registry = tiny_registry()
     fields: dict[str, Any] = dict(
         semantic=ConvSemanticConfig.tiny(),
-        geometry=DepthResNetConfig.tiny(),
+        geometry=registry.entry("geometry", "depth_resnet").tiny(),
         depth_expert=FrozenConvExpertConfig.tiny(),
-        fusion=SGMGateConfig.tiny(),
-        posenc=Rotary3DConfig.tiny(),
-        head=HeatmapSE3Config.tiny(),
+        fusion=registry.entry("fusion", "sgm_gate").tiny(),
+        posenc=registry.entry("posenc", "rotary3d").tiny(),
+        head=registry.entry("head", "heatmap_se3").tiny(),
         model=tiny_model_config(),
     )
     return PipelineConfig(**{**fields, **slots})

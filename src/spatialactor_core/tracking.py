@@ -1,7 +1,9 @@
 """Experiment tracking with mlflow: the only module that imports it.
 
 The default store is a local sqlite database in the runs directory; any mlflow tracking URI may be
-given instead. Telemetry is switched off.
+given instead. An experiment created in a local sqlite store keeps its artifacts in ``mlartifacts/``
+beside the database, never in ``./mlruns`` of the working directory. A tracking URI that mlflow
+cannot use is a :class:`~spatialactor_core.errors.ConfigError` naming it. Telemetry is switched off.
 """
 
 from __future__ import annotations
@@ -14,12 +16,48 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Tracker", "default_tracking_uri"]
+from .errors import ConfigError
+
+__all__ = ["Tracker", "artifact_location", "check_tracking_uri", "default_tracking_uri"]
 
 
 def default_tracking_uri(runs_dir: Path) -> str:
     """``sqlite:///<runs_dir>/mlflow.db``."""
     return f"sqlite:///{(Path(runs_dir).resolve() / 'mlflow.db')}"
+
+
+def artifact_location(tracking_uri: str) -> str | None:
+    """Where a new experiment of a local sqlite store keeps its artifacts: ``mlartifacts/`` beside
+    the database (a ``file://`` URI); None for other stores, whose own default is under their root
+    (file stores) or chosen by the server."""
+    if not tracking_uri.startswith("sqlite:///"):
+        return None
+    db = Path(tracking_uri[len("sqlite:///") :]).resolve()
+    return (db.parent / "mlartifacts").as_uri()
+
+
+def _unusable(tracking_uri: str, exc: BaseException) -> ConfigError:
+    detail = " ".join(str(exc).split())
+    detail = detail if len(detail) <= 300 else detail[:297] + "..."
+    return ConfigError(f"mlflow tracking URI {tracking_uri!r} is unusable ({type(exc).__name__}: {detail}); "
+                       "use e.g. sqlite:///runs/mlflow.db or http://HOST:PORT")  # fmt: skip
+
+
+def check_tracking_uri(tracking_uri: str) -> None:
+    """Open the store of ``tracking_uri`` once, so that a bad ``--tracking-uri`` fails before any work
+    (a local sqlite store is created, as the run would create it).
+
+    Raises:
+        ConfigError: mlflow cannot use it; the URI and mlflow's reason are named.
+    """
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+    import mlflow
+
+    try:
+        with _store_lock(tracking_uri):
+            mlflow.MlflowClient(tracking_uri=tracking_uri).search_experiments(max_results=1)
+    except Exception as exc:  # noqa: BLE001 - mlflow raises MlflowException, OSError, SQLAlchemy errors, ...
+        raise _unusable(tracking_uri, exc) from None
 
 
 @contextlib.contextmanager
@@ -63,14 +101,20 @@ class Tracker:
         import mlflow
 
         self._mlflow = mlflow
-        mlflow.set_tracking_uri(tracking_uri)
-        with _store_lock(tracking_uri):  # creating a sqlite store is not safe between processes
-            exp = mlflow.get_experiment_by_name(experiment)
-            exp_id = exp.experiment_id if exp else mlflow.create_experiment(experiment)
-            client = mlflow.MlflowClient()
-            if run_id is None:
-                run = client.create_run(exp_id, run_name=run_name, tags=dict(tags))
-                self.run_id = run.info.run_id
+        try:
+            with _store_lock(tracking_uri):  # creating a sqlite store is not safe between processes
+                client = mlflow.MlflowClient(tracking_uri=tracking_uri)
+                exp = client.get_experiment_by_name(experiment)
+                exp_id = exp.experiment_id if exp else client.create_experiment(
+                    experiment, artifact_location=artifact_location(tracking_uri)
+                )
+                if run_id is None:
+                    run = client.create_run(exp_id, run_name=run_name, tags=dict(tags))
+                    self.run_id = run.info.run_id
+        except ConfigError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - see check_tracking_uri
+            raise _unusable(tracking_uri, exc) from None
         self._client = client
 
     def log_params(self, params: Mapping[str, Any]) -> None:
@@ -83,10 +127,23 @@ class Tracker:
                 self._client.log_param(self.run_id, key, text)
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
-        if not self.enabled:
+        """Log ``metrics`` at ``step`` in one batch, so that a kill never leaves a step half logged."""
+        if not self.enabled or not metrics:
             return
-        for key, value in metrics.items():
-            self._client.log_metric(self.run_id, key, float(value), step=step)
+        import time
+
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        batch = [Metric(key, float(value), now, step) for key, value in metrics.items()]
+        self._client.log_batch(self.run_id, metrics=batch, synchronous=True)
+
+    def last_logged_step(self, key: str) -> int:
+        """The largest step logged for metric ``key`` in this run (0 if none, or tracking is off): a
+        resumed run logs only the steps after it, so that re-run steps are not logged twice."""
+        if not self.enabled or self.run_id is None:
+            return 0
+        return max((m.step for m in self._client.get_metric_history(self.run_id, key)), default=0)
 
     def log_dict(self, data: Any, name: str) -> None:
         """Write ``data`` as JSON artifact ``name``."""

@@ -8,11 +8,11 @@ import json
 import pytest
 import torch
 
-from spatialactor_core.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
+from spatialactor_core.checkpoints import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
 from spatialactor_core.errors import WeightsError
 from spatialactor_core.pipeline import build_policy
 from spatialactor_core.testing import tiny_batch, tiny_pipeline_config, tiny_registry
-from spatialactor_core.training.checkpoints import latest_checkpoint, load_training_state, save_training_state
+from spatialactor_core.checkpoints import latest_checkpoint, load_training_state, save_training_state
 
 REGISTRY = tiny_registry()
 

@@ -52,7 +52,7 @@ def test_warmup_longer_than_the_run_is_refused():
 
 def test_every_scale_and_the_tiny_preset_keep_warmup_within_steps(catalog):
     for scale, spec in catalog.registry_file.scales.items():
-        cfg = catalog.resolve("spatialactor", preset=spec.get("preset", "paper"), sets=spec.get("set", [])).config
+        cfg = catalog.resolve("spatialactor", preset=spec.preset, sets=spec.set).config
         assert cfg.train.warmup_steps <= cfg.train.steps, scale
 
 

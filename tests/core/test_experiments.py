@@ -197,7 +197,7 @@ def test_claims_are_judged_against_the_seed_spread(a, b, verdict):
 def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp_path):
     for claim, message in [("{text: x, better: nope, than: no-sgm}", "better='nope' is not a row"),
                            ("{text: x, better: base-row, than: no-sgm, noise: light}", "noise='light' is not evaluated"),
-                           ("{text: x, better: base-row}", "needs text, better and than")]:  # fmt: skip
+                           ("{text: x, better: base-row}", r"claims\[0\]\.than is required")]:  # fmt: skip
         path = tmp_path / "registry.yaml"
         path.write_text(textwrap.dedent(REGISTRY).replace("    eval_noise: [none, heavy]\n", f"    eval_noise: [none, heavy]\n    claims: [{claim}]\n"))
         with pytest.raises(ConfigError, match=message):

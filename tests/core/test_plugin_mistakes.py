@@ -12,7 +12,7 @@ import torch
 
 from spatialactor_core import Catalog
 from spatialactor_core.build import BuildContext
-from spatialactor_core.checkpoint import CONFIG_FILE, load_policy, save_policy
+from spatialactor_core.checkpoints import CONFIG_FILE, load_policy, save_policy
 from spatialactor_core.cli import main
 from spatialactor_core.config.base import ModelConfig
 from spatialactor_core.errors import PluginError, RegistryError
@@ -102,6 +102,7 @@ def test_plugins_exits_non_zero_when_a_plugin_failed_to_load(install, capsys):
     assert "FAILED: plugin 'sa_mistake' from distribution 'sa-mistake' 0.1 failed to load" in capsys.readouterr().out
 
 
+@pytest.mark.hostile  # a stand-in for the policy: save_policy reads only its config and state dict
 def test_a_checkpoint_names_the_distribution_of_a_kind_nobody_provides(install, tmp_path):
     install(GOOD_PLUGIN, "sa-echo-plugin", "sa_echo_plugin")
     cfg = tiny_pipeline_config(depth_expert=None, fusion=Catalog.discover().tiny("fusion", "echo_fusion"))

@@ -200,7 +200,7 @@ def test_a_key_written_twice_inside_an_entry_is_refused(catalog, tmp_path):
     [
         ("tables:\n  view: [full]\n", "table 'view' must be a mapping (name: value), got a list"),
         ("tables:\n  - view\n", "tables must be a mapping (name: value), got a list"),
-        ("tables:\n  view: {rows: full}\n", "table 'view': rows must be a list of registry entries"),
+        ("tables:\n  view: {rows: full}\n", "table 'view': rows must be a list, got a str"),
         ("presets:\n  - small\n", "presets must be a mapping"),
         ("scales:\n  smoke: [preset, tiny]\n", "scale 'smoke' must be a mapping"),
     ],
@@ -215,5 +215,25 @@ def test_a_list_where_a_mapping_belongs_is_a_clear_error(catalog, tmp_path, tail
 
 def test_a_preset_kind_that_is_not_a_mapping_is_refused(catalog, tmp_path):
     cat = cat_for(catalog, write(tmp_path, root=ROOT.replace("sgm_gate: {mid_channels: 8}", "sgm_gate: 8")))
-    with pytest.raises(ConfigError, match="preset 'small': kinds: sgm_gate must be a mapping"):
+    with pytest.raises(ConfigError, match=r"registry\.yaml:\d+: preset 'small': kinds\.sgm_gate must be a mapping"):
         cat.entries()
+
+
+@pytest.mark.parametrize(
+    ("tail", "needle"),
+    [
+        ("presets:\n  small: {modle: {}}\n", "preset 'small': unknown key(s) modle; allowed: base, data, eval, kinds,"),
+        ("tables:\n  view: {rows: [full], eval_nose: [none]}\n", "table 'view': unknown key(s) eval_nose; allowed:"),
+        ("tables:\n  view: {rows: [full], claims: [{text: x, better: full, than: full, nosie: none}]}\n",
+         "table 'view': claims[0]: unknown key(s) nosie"),
+        ("scales:\n  smoke: {preset: tiny, seed: [0]}\n", "scale 'smoke': unknown key(s) seed; allowed:"),
+        ("tables:\n  view: {rows: [full], eval_noise: [loud]}\n",
+         "table 'view': eval_noise[0] must be 'none', 'light', 'middle' or 'heavy' (got 'loud')"),
+    ],
+)
+def test_an_unknown_key_of_a_preset_table_claim_or_scale_names_file_and_line(catalog, tmp_path, tail, needle):
+    path = tmp_path / "registry.yaml"
+    path.write_text("schema: 1\nconfigs:\n  full: {pipeline: {}}\n" + tail)
+    with pytest.raises(ConfigError) as exc:
+        cat_for(catalog, path).entries()
+    assert f"registry.yaml:5: {needle}" in str(exc.value)

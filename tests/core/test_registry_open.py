@@ -40,7 +40,7 @@ def test_a_user_registry_extends_the_project_one(catalog, tmp_path):
     cat = Catalog(catalog.pm, catalog.report, registry_path=write(tmp_path), user_registries=[user_file(tmp_path)])
     assert cat.entries() == ["full", "mine"]
     assert cat.config("mine").pipeline.fusion.mid_channels == 8  # inherits the project's entry
-    assert cat.registry_file.tables["my_table"]["rows"] == ["full", "mine"]
+    assert cat.registry_file.tables["my_table"].rows == ("full", "mine")
     assert cat.registry_file.where("mine").startswith(str(tmp_path / "user.yaml"))
 
 
@@ -106,7 +106,7 @@ def test_hook_spatialactor_add_registry_entries(catalog, tmp_path):
     pm_cat = Catalog.discover(plugins=[("adds", _Contributes(mapping)), ("adds_file", _Contributes(from_file))],
                               registry_path=write(tmp_path))  # fmt: skip
     assert "from-plugin" in pm_cat.entries() and "plugin_table" in pm_cat.registry_file.tables
-    assert pm_cat.registry_file.scales["tiny-scale"] == {"preset": "small"}
+    assert pm_cat.registry_file.scales["tiny-scale"].preset == "small"
     assert pm_cat.config("from-plugin") == pm_cat.config("full")
     assert pm_cat.registry_file.where("from-plugin") == "plugin 'adds' (distribution <extra>)"
     # a user file comes after the plugins, and may replace what they added

@@ -45,7 +45,7 @@ def test_every_toggle_is_used_and_documented(catalog):
 def test_every_registry_entry_resolves_and_cites_the_paper(catalog, preset):
     for name in catalog.entries():
         entry = catalog.registry_file.entries[name]
-        assert entry.paper and entry.paper.get("table") and entry.paper.get("row"), f"{name} cites no table/row"
+        assert entry.paper and entry.paper.table and entry.paper.row, f"{name} cites no table/row"
         catalog.resolve(name, preset=preset)
 
 

@@ -9,7 +9,7 @@ import torch
 from torch.testing import assert_close
 
 from spatialactor_builtins.config import RawOnlyFusionConfig, SGMGateConfig
-from spatialactor_core.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
+from spatialactor_core.checkpoints import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
 from spatialactor_core.config.base import config_hash
 from spatialactor_core.errors import WeightsError
 from spatialactor_core.pipeline import build_policy
@@ -80,3 +80,19 @@ def test_missing_or_corrupt_files_raise_weights_errors(tmp_path) -> None:
     with pytest.raises(WeightsError, match="cannot read weights"):  # an older checkpoint: no digest to check
         load_policy_weights(policy, tmp_path)
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_the_evaluation_policy_and_its_camera_rig_load_through_the_checkpoint_format(tmp_path) -> None:
+    from spatialactor_core import Catalog
+    from spatialactor_core.checkpoints import load_config, read_model_config
+    from spatialactor_core.policy_io import LearnedPolicy, camera_rig_of
+    from spatialactor_core.testing import TESTING_PLUGIN
+
+    policy, obs = _trained_policy()
+    save_policy(policy, tmp_path / "ckpt")
+    assert load_config(tmp_path / "ckpt", REGISTRY) == policy.config  # validated, hash checked
+    assert read_model_config(tmp_path / "ckpt") == policy.config.model
+    assert camera_rig_of(tmp_path / "ckpt") == {"views": ("front", "left", "right"), "width": 32, "height": 32}
+    learned = LearnedPolicy.load(tmp_path / "ckpt", Catalog.discover(autoload=False, plugins=[("testing", TESTING_PLUGIN)]),
+                                 device="cpu")  # fmt: skip
+    assert_close(learned.act(obs).xyz, policy.predict(obs).xyz)

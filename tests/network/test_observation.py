@@ -61,6 +61,7 @@ def test_non_finite_and_negative_depth_is_masked_to_zero(policy):
         ("proprio", lambda o: o.proprio[:, None], "Observation.proprio has shape (2, 1, 17), expected (B, P)"),
     ],
 )
+@pytest.mark.hostile
 def test_malformed_observations_name_the_field(policy, field, make, needle):
     obs = tiny_observation()
     bad = replace(obs, **{field: make(obs)})

@@ -7,7 +7,7 @@ import torch
 from torch.testing import assert_close
 
 from spatialactor_builtins.config import EntangledEncoderConfig, RawOnlyFusionConfig
-from spatialactor_core.checkpoint import load_policy, save_policy
+from spatialactor_core.checkpoints import load_policy, save_policy
 from spatialactor_core.config.base import VirtualViewsConfig
 from spatialactor_core.pipeline import build_policy
 from spatialactor_core.testing import tiny_batch, tiny_model_config, tiny_pipeline_config, tiny_registry

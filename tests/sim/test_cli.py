@@ -6,12 +6,12 @@ import argparse
 
 import pytest
 
-from spatialactor_core.sim.cli import add_subcommands
+from spatialactor_core.sim.cli import spatialactor_add_commands
 
 
 def _parser():
     p = argparse.ArgumentParser(prog="spatialactor")
-    add_subcommands(p.add_subparsers(dest="cmd"))
+    spatialactor_add_commands(subparsers=p.add_subparsers(dest="cmd"))
     return p
 
 

@@ -44,7 +44,7 @@ def batches(dataset):
 
 
 def test_every_task_contributes_keyframes(dataset):
-    from spatialactor_core.sim.suites import suite_task_ids
+    from spatialactor_core.suites import suite_task_ids
 
     tasks = {t for t, _ in dataset.target_positions()}
     assert tasks == set(suite_task_ids("core"))
@@ -186,7 +186,7 @@ def test_a_tiny_policy_overfits_one_real_demo(catalog, demos, tmp_path, entry, s
     """A broken decoder, frame or target can hide behind a falling loss; the keyframe error cannot.
     Cameras, and virtual views (the two-stage variant, 3 minutes here, is marked slow: at 100 steps
     it reached 2.4 cm and 2.4 deg but one of three gripper states)."""
-    from spatialactor_core.checkpoint import load_policy
+    from spatialactor_core.checkpoints import load_policy
     from spatialactor_core.data.dataset import KeyframeDataset
     from spatialactor_core.offline import keyframe_errors
     from spatialactor_core.training.trainer import train

@@ -15,7 +15,7 @@ from spatialactor_core import Catalog
 from spatialactor_core.rotation import bins_to_euler, euler_to_quat
 from spatialactor_core.sim.episode_store import write_keyframes_h5
 from spatialactor_core.sim.keyframes import Keyframe
-from spatialactor_core.sim.observation import RawFrame
+from spatialactor_core.sensors import RawFrame
 from spatialactor_core.testing import TESTING_PLUGIN, tiny_batch
 
 TASK = "SA-Synthetic-v1"

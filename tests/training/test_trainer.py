@@ -12,7 +12,7 @@ from safetensors.torch import load_file
 
 from spatialactor_core import ConfigError, WeightsError
 from spatialactor_core.data.dataset import DatasetError
-from spatialactor_core.training.checkpoints import latest_checkpoint
+from spatialactor_core.checkpoints import latest_checkpoint
 from spatialactor_core.training.trainer import TrainingError, train
 from spatialactor_core.workspace import WorkspaceError
 

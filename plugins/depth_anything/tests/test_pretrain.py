@@ -13,9 +13,9 @@ from spatialactor_core.errors import ConfigError, WeightsError
 from spatialactor_core.testing import tiny_batch
 
 from spatialactor_depth_anything import plugin
-from spatialactor_depth_anything.config import DepthAnythingV2Config
+from spatialactor_depth_anything.config import DepthAnythingV2Config, TrainConfig
 from spatialactor_depth_anything.losses import depth_errors, gradient_matching_loss, si_log_loss
-from spatialactor_depth_anything.pretrain import TrainConfig, predict_depth, train_expert
+from spatialactor_depth_anything.pretrain import predict_depth, train_expert
 
 # 28 px inputs: a 2x2 token grid of the tiny DINOv2; a few steps take well under a second each.
 CFG = dict(variant="tiny", batch_size=4, lr=1e-2, warmup=1, input_size=28, min_crop=0.9, max_depth=10)
@@ -174,7 +174,7 @@ def test_command_is_contributed_and_refuses_bad_input(tmp_path, capsys) -> None:
 
 
 def test_training_seeds_stay_below_the_evaluation_seeds() -> None:
-    from spatialactor_core.sim.evaluate import EVAL_SEED_BASE, episode_seed
+    from spatialactor_core.seeds import EVAL_SEED_BASE, episode_seed
 
     from spatialactor_depth_anything.scenes import heldout_seeds, training_seeds
 
@@ -187,7 +187,8 @@ def test_training_seeds_stay_below_the_evaluation_seeds() -> None:
 @pytest.mark.sim
 def test_render_two_scenes_through_the_sim(tmp_path) -> None:
     pytest.importorskip("mani_skill")
-    from spatialactor_depth_anything.scenes import SceneConfig, load_cache, render_cache
+    from spatialactor_depth_anything.config import SceneConfig
+    from spatialactor_depth_anything.scenes import load_cache, render_cache
 
     cfg = SceneConfig(suite="SA-PickColorCube-v1", scenes=2, arm_poses=2, views=("front", "wrist"), size=64)
     render_cache(tmp_path, cfg, progress=False)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from spatialactor_core.catalog import Catalog
 from spatialactor_core.config.base import PipelineConfig
 from spatialactor_core.hookspecs import hookimpl
-from spatialactor_core.registry import AblationRegistry
+from spatialactor_core.registry import AblationRegistrar
 
 
 def disable_decouple(cfg: PipelineConfig, catalog: Catalog) -> PipelineConfig:
@@ -33,7 +33,7 @@ def disable_spt(cfg: PipelineConfig, catalog: Catalog) -> PipelineConfig:
 
 
 @hookimpl
-def spatialactor_register_ablations(ablations: AblationRegistry) -> None:
+def spatialactor_register_ablations(ablations: AblationRegistrar) -> None:
     ablations.add("decouple", disable_decouple, paper="tab:ablation, row 'none' vs '+Decouple'")
     ablations.add("sgm", disable_sgm, paper="tab:ablation, row '+Decouple' vs '+SGM'")
     ablations.add("spt", disable_spt, paper="tab:ablation, row '+SGM' vs '+SPT'")

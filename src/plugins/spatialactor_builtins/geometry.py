@@ -16,6 +16,7 @@ from torch import Tensor, nn
 from spatialactor_core.build import BuildContext
 from spatialactor_core.errors import WeightsError
 from spatialactor_core.interfaces import FeatureSpec, GeometryEncoder
+from spatialactor_core.pretrained import refused_pickle, refused_pickle_error
 
 from .config import DepthResNetConfig, EntangledEncoderConfig, ResNetGeometryFields
 
@@ -33,7 +34,8 @@ def timm_feature_resnet(
 
     Raises:
         ValueError: ``norm='group'`` with a width that ``groups`` does not divide.
-        WeightsError: ``weights_dir`` holds no timm checkpoint.
+        WeightsError: ``weights_dir`` holds no timm checkpoint, or a pickled one that holds more
+            than tensors (refused unexecuted; safetensors is the way out).
     """
     depth, channels, stem_width = cfg.backbone()
     kwargs: dict[str, object] = {}
@@ -59,6 +61,11 @@ def timm_feature_resnet(
         )
     except (ValueError, AssertionError) as exc:  # GroupNorm raises when groups do not divide channels
         raise ValueError(f"{owner}: cannot build resnet depth={depth} with norm={cfg.norm!r}: {exc}") from exc
+    except Exception as exc:  # timm re-raises torch.load's refusal of an unsafe pickle as a RuntimeError
+        refused = refused_pickle(exc)
+        if refused is None:
+            raise
+        raise refused_pickle_error(owner, file if weights_dir is not None else "its weights", refused) from None
     if cfg.norm == "frozen_batch":
         model = freeze_batch_norm_2d(model)
     return model

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from spatialactor_core.hookspecs import hookimpl
-from spatialactor_core.registry import ComponentRegistry
+from spatialactor_core.registry import ComponentRegistrar
 
 from .config import (
     ConcatFusionConfig,
@@ -51,7 +51,7 @@ COMPONENTS = (
 
 
 @hookimpl
-def spatialactor_register_components(registry: ComponentRegistry) -> None:
+def spatialactor_register_components(registry: ComponentRegistrar) -> None:
     """Register the built-in geometry encoders, fusions, position encodings and action head."""
     for config_cls, build in COMPONENTS:
         registry.add(config_cls, build=build, tiny=config_cls.tiny)

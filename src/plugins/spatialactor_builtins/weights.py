@@ -1,6 +1,6 @@
 """Built-in weights resolver: a reference's own path, then the directories of ``SPATIALACTOR_WEIGHTS``.
 
-Nothing is downloaded. ``SPATIALACTOR_WEIGHTS`` is a ``os.pathsep``-separated list of directories;
+It is asked last (``trylast``), after every plugin's resolver. Nothing is downloaded. ``SPATIALACTOR_WEIGHTS`` is a ``os.pathsep``-separated list of directories;
 a reference named ``org/model`` is looked up there as ``org/model``, ``org--model`` and ``model``.
 """
 
@@ -27,12 +27,19 @@ def candidate_dirs(ref: WeightsRef) -> list[Path]:
     return out
 
 
-@hookimpl
-def spatialactor_resolve_weights(ref: WeightsRef) -> Path | None:
-    """Return the first existing candidate directory; an explicit but missing path is an error."""
+@hookimpl(trylast=True)
+def spatialactor_resolve_weights(ref: WeightsRef) -> Path:
+    """Return the first existing candidate directory. Asked after every other resolver, so finding
+    nothing is the final answer: an error that says where it looked.
+
+    Raises:
+        WeightsError: an explicit but missing path, or no candidate directory exists.
+    """
     if ref.path is not None and not Path(ref.path).expanduser().is_dir():
         raise WeightsError(f"weights {ref.name!r}: directory {ref.path} does not exist")
-    for path in candidate_dirs(ref):
+    candidates = candidate_dirs(ref)
+    for path in candidates:
         if path.is_dir():
             return path
-    return None
+    looked = ", ".join(str(p) for p in candidates) or f"nowhere (set {WEIGHTS_ENV} or weights.path)"
+    raise WeightsError(f"weights {ref.name!r} not found locally; looked in: {looked}")

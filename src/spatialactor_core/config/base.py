@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, get_args
+from typing import Annotated, Any, ClassVar, Literal, get_args, no_type_check
 
 from pydantic import (
     BaseModel,
@@ -24,6 +24,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..sensors import CAMERA_NAMES, PROPRIO_DIM
 from ..workspace import DEFAULT_WORKSPACE_BOUNDS
 
 __all__ = [
@@ -162,7 +163,7 @@ class ModelConfig(FrozenModel):
 
     image_size: PositiveInt = Field(128, strict=True, description="Square input resolution of every view.")
     views: tuple[str, ...] = Field(
-        ("front", "left_shoulder", "right_shoulder", "wrist"),
+        CAMERA_NAMES,
         min_length=1,
         description="Camera names, in order: training selects these cameras of the dataset by name and "
         "evaluation renders them.",
@@ -175,7 +176,7 @@ class ModelConfig(FrozenModel):
     dropout: FiniteFloat = Field(0.1, ge=0.0, le=1.0, description="Dropout in attention and FFN blocks.")
     token_stride: PositiveInt = Field(8, strict=True, description="Stride (w.r.t. the image) of the token grid.")
     neck_width: PositiveInt = Field(256, strict=True, description="Channels of the FPN that merges the pyramids.")
-    proprio_dim: PositiveInt = Field(17, strict=True, description="Size P of the proprioceptive vector.")
+    proprio_dim: PositiveInt = Field(PROPRIO_DIM, strict=True, description="Size P of the proprioceptive vector.")
     text_max_length: PositiveInt = Field(77, strict=True, description="Instruction tokens kept.")
     workspace_bounds: tuple[tuple[FiniteFloat, FiniteFloat, FiniteFloat], tuple[FiniteFloat, FiniteFloat, FiniteFloat]] = Field(
         DEFAULT_WORKSPACE_BOUNDS,
@@ -214,6 +215,7 @@ class PipelineConfig(FrozenModel):
 
     @model_validator(mode="before")
     @classmethod
+    @no_type_check  # pydantic's ValidationInfo is a protocol no runtime check can test
     def _parse_slots(cls, data: Any, info: ValidationInfo) -> Any:
         """Send raw slot dicts to the component registry (passed in the validation context)."""
         if not isinstance(data, dict):

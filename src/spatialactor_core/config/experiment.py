@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, no_type_check
 
 from pydantic import Field, PositiveInt, SerializerFunctionWrapHandler, model_serializer, model_validator
 
@@ -56,6 +56,7 @@ class TrainConfig(FrozenModel):
         return self
 
     @model_serializer(mode="wrap")
+    @no_type_check  # pydantic's handler type is a protocol no runtime check can test
     def _omit_unset_init(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
         # `init_from` is left out while unset, so configs without it keep the hash (and run
         # directory) they had before the field existed.

@@ -1,9 +1,9 @@
-"""``registry.yaml``: named experiment configs, resolved in a fixed order.
+"""``registry.yaml``: the file, its structure (:mod:`.registry_specs`) and the inheritance of its entries.
 
-Resolution of an entry: ``base`` (single inheritance, cycles rejected) -> ``override`` (deep merge
-per slot; a changed ``kind`` replaces the slot) -> ``ablate`` (toggles, in order) -> preset ->
-``--set path=value`` -> validation. The result is frozen and hashed by
-:func:`~spatialactor_core.config.base.config_hash`.
+An entry's raw config comes from ``base`` (single inheritance, cycles rejected) then ``override``
+(deep merge per slot; a changed ``kind`` replaces the slot): :meth:`RegistryFile.raw_config`. The
+rest of the resolution (``ablate`` -> preset -> ``--set`` -> validation) needs the registered kinds
+and toggles and happens, in that one order, in :func:`spatialactor_core.resolve.resolve`.
 
 A registry may be extended (:meth:`RegistryFile.extend`) by plugins and user files in the same
 schema: their entries, presets, tables and scales join the project's, and may name the project's
@@ -20,40 +20,43 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import BaseModel, ValidationError
 
 from ..errors import ConfigError, RegistryError
 from .base import SLOTS
+from .registry_specs import EntrySpec, PaperRef, PresetSpec, RegistryDocument, ScaleSpec, TableSpec
 
 __all__ = ["RegistryEntry", "RegistryFile", "apply_sets", "deep_merge", "flatten", "merge_override"]
 
 SCHEMA_VERSION = 1
-ENTRY_KEYS = frozenset(
-    {"base", "paper", "pipeline", "override", "ablate", "data", "train", "eval", "description", "replace"}
-)
 SECTIONS = ("data", "train", "eval")
-PARTS = ("configs", "presets", "tables", "scales")
+PARTS: dict[str, tuple[str, type[BaseModel]]] = {
+    "configs": ("entry", EntrySpec), "presets": ("preset", PresetSpec), "tables": ("table", TableSpec),
+    "scales": ("scale", ScaleSpec),
+}  # fmt: skip
+"""The top-level sections: what one item of each is called in messages, and its model."""
 
 
 @dataclass(frozen=True)
 class RegistryEntry:
-    """One named entry as written in the file."""
+    """One named entry as written in the file, and where."""
 
     name: str
-    raw: Mapping[str, Any]
+    spec: EntrySpec
     line: int
     source: str = ""  # the file (or plugin) that defines it
 
     @property
-    def paper(self) -> Mapping[str, str] | None:
-        return self.raw.get("paper")
+    def paper(self) -> PaperRef | None:
+        return self.spec.paper
 
     @property
     def base(self) -> str | None:
-        return self.raw.get("base")
+        return self.spec.base
 
     @property
     def ablate(self) -> list[str]:
-        return list(self.raw.get("ablate") or [])
+        return list(self.spec.ablate)
 
 
 @dataclass(frozen=True)
@@ -62,9 +65,9 @@ class RegistryFile:
 
     path: Path
     entries: dict[str, RegistryEntry]
-    presets: dict[str, dict[str, Any]] = field(default_factory=dict)
-    tables: dict[str, dict[str, Any]] = field(default_factory=dict)
-    scales: dict[str, dict[str, Any]] = field(default_factory=dict)
+    presets: dict[str, PresetSpec] = field(default_factory=dict)
+    tables: dict[str, TableSpec] = field(default_factory=dict)
+    scales: dict[str, ScaleSpec] = field(default_factory=dict)
 
     @classmethod
     def load(cls, path: Path, *, extension: bool = False) -> RegistryFile:
@@ -77,8 +80,9 @@ class RegistryFile:
 
         Raises:
             ConfigError: the file is missing, is malformed YAML (file and line are named), writes a key
-                twice in one mapping (both lines are named), has a section, entry, table, preset or
-                scale that is not a mapping, or an entry with unknown keys.
+                twice in one mapping (both lines are named), or does not fit the schema of
+                :mod:`.registry_specs` (an unknown key, a list where a mapping belongs, ...: the file,
+                the line of the item and the key are named).
         """
         try:
             text = path.read_text()
@@ -97,47 +101,20 @@ class RegistryFile:
     def parse(
         cls, data: Any, path: Path | str, lines: dict[str, dict[str, int]] | None = None, *, extension: bool = False
     ) -> RegistryFile:
-        """Structurally check registry content already read (``lines``: from the YAML, for messages);
-        see :meth:`load`. A plugin's mapping is parsed with ``path`` naming the plugin."""
+        """Check registry content already read against the schema (``lines``: from the YAML, for
+        messages); see :meth:`load`. A plugin's mapping is parsed with ``path`` naming the plugin."""
         lines = lines or _key_lines(None)
         if not isinstance(data, dict) or ("configs" not in data and not extension):
             raise ConfigError(f"{path}: expected a mapping with a 'configs' key")
         if data.get("schema") != SCHEMA_VERSION:
             raise ConfigError(f"{path}: schema must be {SCHEMA_VERSION}, got {data.get('schema')!r}")
-        top = lines[""]
-        sections = {key: _mapping(data.get(key), f"{path}:{top[key]}: {key}" if key in top else f"{path}: {key}")
-                    for key in PARTS}  # fmt: skip
-        for key in ("presets", "tables", "scales"):
-            for name, spec in sections[key].items():
-                sections[key][name] = _mapping(spec, f"{path}:{lines[key].get(str(name), 0)}: {key[:-1]} {name!r}")
-        for name, spec in sections["presets"].items():
-            where = f"{path}:{lines['presets'].get(str(name), 0)}: preset {name!r}"
-            for key in ("model", "data", "train", "eval"):
-                _mapping(spec.get(key), f"{where}: {key}")
-            for kind, value in _mapping(spec.get("kinds"), f"{where}: kinds").items():
-                _mapping(value, f"{where}: kinds: {kind}")
-            if spec.get("unlisted_kinds", "keep") not in ("keep", "tiny"):
-                raise ConfigError(f"{where}: unlisted_kinds must be 'keep' (kinds the preset does not list stay as "
-                                  f"written) or 'tiny' (they take what their kind's tiny() sets), "
-                                  f"got {spec['unlisted_kinds']!r}")  # fmt: skip
-        entries: dict[str, RegistryEntry] = {}
-        for name, raw in sections["configs"].items():
-            line = lines["configs"].get(str(name), 0)
-            if not isinstance(raw, dict):
-                raise ConfigError(f"{path}:{line}: entry {name!r} must be a mapping")
-            unknown = sorted(set(raw) - ENTRY_KEYS)
-            if unknown:
-                raise ConfigError(
-                    f"{path}:{line}: entry {name!r}: unknown key(s) {', '.join(unknown)}; "
-                    f"allowed: {', '.join(sorted(ENTRY_KEYS))}"
-                )
-            if ("base" in raw) == ("pipeline" in raw):
-                raise ConfigError(f"{path}:{line}: entry {name!r} needs exactly one of 'base' or 'pipeline'")
-            entries[str(name)] = RegistryEntry(str(name), raw, line, str(path))
-        unknown_top = sorted(set(data) - {"schema", *PARTS})
-        if unknown_top:
-            raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown_top)}")
-        out = cls(Path(path), entries, sections["presets"], sections["tables"], sections["scales"])
+        try:
+            doc = RegistryDocument.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigError(_describe(exc, path, lines)) from None
+        entries = {name: RegistryEntry(name, spec, lines["configs"].get(name, 0), str(path))
+                   for name, spec in doc.configs.items()}  # fmt: skip
+        out = cls(Path(path), entries, dict(doc.presets), dict(doc.tables), dict(doc.scales))
         if not extension:
             _check_tables(out.tables, out.entries, path)
         return out
@@ -156,18 +133,17 @@ class RegistryFile:
         }  # fmt: skip
         theirs = {"configs": other.entries, "presets": other.presets, "tables": other.tables, "scales": other.scales}
         for part, items in theirs.items():
-            what = "entry" if part == "configs" else part[:-1]
+            what = PARTS[part][0]
             for name, item in items.items():
-                spec = dict(item.raw) if isinstance(item, RegistryEntry) else dict(item)
-                replace = spec.pop("replace", False)
+                replace = (item.spec if isinstance(item, RegistryEntry) else item).replace
                 where = f"{other.where(name) if part == 'configs' else other.path}: {what} {name!r}"
-                if name in merged[part] and replace is not True:
+                if name in merged[part] and not replace:
                     there = self.where(name) if part == "configs" else "the registry it extends"
                     raise ConfigError(f"{where} is already defined at {there}; say `replace: true` in it to replace "
                                       f"that one, or choose another name (`base: {name}` inherits it)")  # fmt: skip
-                if name not in merged[part] and replace is True:
+                if name not in merged[part] and replace:
                     raise ConfigError(f"{where} says `replace: true`, but no registry before it defines {name!r}")
-                merged[part][name] = _replace_entry(item, spec) if isinstance(item, RegistryEntry) else spec
+                merged[part][name] = item
         _check_tables(other.tables, merged["configs"], other.path)
         return RegistryFile(self.path, merged["configs"], merged["presets"], merged["tables"], merged["scales"])
 
@@ -211,7 +187,8 @@ class RegistryFile:
         return chain[::-1]
 
     def raw_config(self, name: str) -> tuple[dict[str, Any], list[str]]:
-        """Merge the chain of ``name`` into one raw experiment dict and the toggles to apply.
+        """Merge the chain of ``name`` into one raw experiment dict and the toggles to apply
+        (``base``, then each entry's ``override``).
 
         Returns:
             ``({"pipeline": ..., "data": ..., "train": ..., "eval": ...}, toggles)``; toggles of
@@ -220,47 +197,73 @@ class RegistryFile:
         raw: dict[str, Any] = {}
         toggles: list[str] = []
         for entry in self.chain(name):
-            if "pipeline" in entry.raw:
-                raw = {"pipeline": copy.deepcopy(entry.raw["pipeline"])}
+            spec = entry.spec
+            if spec.pipeline is not None:
+                raw = {"pipeline": copy.deepcopy(spec.pipeline)}
             for section in SECTIONS:
-                if section in entry.raw:
-                    raw[section] = deep_merge(raw.get(section, {}), entry.raw[section])
-            if "override" in entry.raw:
+                if getattr(spec, section) is not None:
+                    raw[section] = deep_merge(raw.get(section, {}), getattr(spec, section))
+            if spec.override is not None:
                 try:
-                    raw = merge_override(raw, entry.raw["override"])
+                    raw = merge_override(raw, spec.override)
                 except ConfigError as exc:
                     raise ConfigError(f"{self.where(entry.name)}: entry {entry.name!r}: {exc}") from None
-            toggles.extend(entry.ablate)
+            toggles.extend(spec.ablate)
         return raw, toggles
 
 
-def _replace_entry(entry: RegistryEntry, raw: Mapping[str, Any]) -> RegistryEntry:
-    """``entry`` with its content replaced by ``raw`` (name, line and source kept)."""
-    return RegistryEntry(entry.name, raw, entry.line, entry.source)
-
-
-def _check_tables(tables: Mapping[str, Mapping[str, Any]], entries: Mapping[str, RegistryEntry], path: Path | str) -> None:
-    """A table's rows name entries, its train_noise is known and its claims compare its rows."""
+def _check_tables(tables: Mapping[str, TableSpec], entries: Mapping[str, RegistryEntry], path: Path | str) -> None:
+    """A table's rows name entries (of this registry or the one it extends)."""
     for table, spec in tables.items():
-        rows = spec.get("rows", [])
-        if not isinstance(rows, list):
-            raise ConfigError(f"{path}: table {table!r}: rows must be a list of registry entries, got {rows!r}")
-        for row in rows:
+        for row in spec.rows:
             if row not in entries:
                 raise ConfigError(f"{path}: table {table!r} names unknown entry {row!r}")
-        noises = spec.get("eval_noise", ["none"])
-        if spec.get("train_noise", "none") not in ("none", "matched"):
-            raise ConfigError(f"{path}: table {table!r}: train_noise must be 'none' (clean-trained runs evaluated "
-                              f"at every level) or 'matched' (one run per level, trained under it)")  # fmt: skip
-        for i, claim in enumerate(spec.get("claims", [])):
-            where = f"{path}: table {table!r}: claims[{i}]"
-            if not isinstance(claim, dict) or not {"text", "better", "than"} <= set(claim):
-                raise ConfigError(f"{where}: needs text, better and than (and noise, default none)")
-            for key in ("better", "than"):
-                if claim[key] not in rows:
-                    raise ConfigError(f"{where}: {key}={claim[key]!r} is not a row of the table ({', '.join(rows)})")
-            if claim.get("noise", "none") not in noises:
-                raise ConfigError(f"{where}: noise={claim.get('noise', 'none')!r} is not evaluated (eval_noise: {noises})")
+
+
+def _describe(exc: ValidationError, path: Path | str, lines: dict[str, dict[str, int]]) -> str:
+    """A schema error as ``file:line: <item>: <key> <problem>``, the line being that of the item
+    (an entry, preset, table or scale) or section it concerns; unknown keys of one item are listed
+    together with the allowed ones."""
+    errors = exc.errors()
+    err = errors[0]
+    loc = err["loc"]
+    part, name = (str(loc[0]), loc[1]) if len(loc) >= 2 and loc[0] in PARTS else (None, None)
+    if part is not None:
+        what, model = PARTS[part]
+        line = lines.get(part, {}).get(str(name))
+        where, rest = f"{path}:{line}: {what} {name!r}" if line else f"{path}: {what} {name!r}", loc[2:]
+    else:
+        model = RegistryDocument
+        line = lines[""].get(str(loc[0])) if loc else None
+        where, rest = (f"{path}:{line}" if line else str(path)), loc
+    if err["type"] == "extra_forbidden":
+        extra = [str(e["loc"][-1]) for e in errors if e["type"] == "extra_forbidden" and e["loc"][:-1] == loc[:-1]]
+        allowed = f"; allowed: {', '.join(sorted(f.alias or n for n, f in model.model_fields.items()))}" if len(rest) == 1 else ""
+        inside = f": {_dotted(rest[:-1])}" if len(rest) > 1 else ""
+        return f"{where}{inside}: unknown key(s) {', '.join(extra)}{allowed}"
+    key = _dotted(rest)
+    got = type(err.get("input")).__name__
+    if err["type"] in ("dict_type", "model_type", "model_attributes_type"):
+        problem = f"must be a mapping (name: value), got a {got}"
+    elif err["type"] in ("list_type", "tuple_type"):
+        problem = f"must be a list, got a {got}"
+    elif err["type"] == "literal_error":
+        problem = f"must be {err['ctx']['expected']} (got {err['input']!r})"
+    elif err["type"] == "missing":
+        problem = "is required"
+    elif err["type"] == "value_error":
+        return f"{where}: {key + ': ' if key else ''}{err['ctx']['error']}"
+    else:
+        problem = f"{err['msg']} (got {err.get('input')!r})"
+    return f"{where}: {key} {problem}" if key else f"{where} {problem}"
+
+
+def _dotted(loc: Sequence[Any]) -> str:
+    """``("claims", 0, "than")`` -> ``claims[0].than``."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else f"{'.' if out else ''}{part}"
+    return out
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
@@ -360,15 +363,6 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 )
             first.setdefault(key, line)
         return super().construct_mapping(node, deep)
-
-
-def _mapping(value: Any, where: str) -> dict[str, Any]:
-    """``value`` as a dict (None: empty); anything else is a ConfigError naming ``where``."""
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ConfigError(f"{where} must be a mapping (name: value), got a {type(value).__name__}")
-    return dict(value)
 
 
 def _key_lines(root: yaml.Node | None) -> dict[str, dict[str, int]]:

@@ -2,8 +2,8 @@
 
 A sample is the observation rendered *before* keyframe ``k`` paired with keyframe ``k``'s target
 (layout on disk: :mod:`spatialactor_core.sim.episode_store`). Arrays are converted to project
-conventions by :func:`spatialactor_core.sim.observation.raw_to_observation`, the same function
-that converts live captures, so training and evaluation see identical units and frames.
+conventions by :func:`spatialactor_core.sensors.raw_to_observation`, the same function that
+converts live captures, so training and evaluation see identical units and frames.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from torch.utils.data import Dataset
 
 from ..errors import ConfigError, SpatialActorError
 from ..interfaces.types import Observation
-from ..sim.observation import raw_to_observation
+from ..sensors import raw_to_observation
+from ..suites import suite_task_ids
 
 __all__ = ["DatasetError", "KeyframeDataset", "collate"]
 
@@ -51,9 +52,14 @@ class KeyframeDataset(Dataset):
         views: keep only these cameras, in this order, by the names each episode records
             (``meta.json`` ``views``); default: every view as stored.
 
+    Every episode is checked when the dataset is opened, cheaply (no image is read): its
+    ``meta.json`` parses and has the fields a sample reads, and its ``keyframes.h5`` opens and holds
+    every dataset with one entry per keyframe; a corrupt ``manifest.json`` is refused too.
+
     Raises:
         DatasetError: naming the path, when it does not exist or holds no keyframes, or when
-            ``views`` is given and an episode records no camera names.
+            ``views`` is given and an episode records no camera names; naming the episode, when its
+            ``meta.json`` or ``keyframes.h5`` is truncated, empty, corrupt or inconsistent.
         ConfigError: ``views`` is empty or names a camera the dataset lacks (``model.views``, the
             bad names and the available ones are named).
     """
@@ -74,6 +80,7 @@ class KeyframeDataset(Dataset):
         self._arrays: dict[Path, dict[str, np.ndarray]] = {}
         if not self.root.is_dir():
             raise DatasetError(f"dataset directory {self.root} does not exist")
+        _read_manifest(self.root)  # a corrupt manifest is named now, not skipped by the fingerprint
         episodes = sorted(
             (p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-")),
             key=_episode_order,
@@ -83,7 +90,7 @@ class KeyframeDataset(Dataset):
         self._episodes: list[tuple[Path, dict[str, Any]]] = []
         taken: dict[str, int] = {}
         for ep in episodes:
-            meta = json.loads((ep / "meta.json").read_text())
+            meta = _read_meta(ep)
             if tasks is not None and meta["task"] not in tasks:
                 continue
             if demos_per_task is not None and taken.get(meta["task"], 0) >= demos_per_task:
@@ -91,6 +98,7 @@ class KeyframeDataset(Dataset):
             taken[meta["task"]] = taken.get(meta["task"], 0) + 1
             if not (ep / "keyframes.h5").is_file():
                 raise DatasetError(f"episode {ep} has meta.json but no keyframes.h5")
+            _check_episode(ep, meta)
             self._views[ep / "keyframes.h5"] = slice(None) if views is None else _view_indices(ep, meta, views)
             self._episodes.append((ep, meta))
             for k in range(int(meta["num_keyframes"])):
@@ -112,11 +120,7 @@ class KeyframeDataset(Dataset):
         generation fields (format, seed0, camera_rig, exact) and, per episode, its ``meta.json``
         (id, task, variation, seed, keyframes; timing left out) and the size of its
         ``keyframes.h5``. Cheap: no h5 bytes are read, and the dataset's path is not part of it."""
-        try:
-            manifest = json.loads((self.root / "manifest.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            manifest = {}
-        manifest = manifest if isinstance(manifest, dict) else {}
+        manifest = _read_manifest(self.root)
         generation = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
         episodes = [
             [{k: v for k, v in meta.items() if k != "seconds"}, (ep / "keyframes.h5").stat().st_size]
@@ -135,8 +139,6 @@ class KeyframeDataset(Dataset):
             ConfigError: an unknown suite, or ``data.tasks`` outside it. DatasetError: the dataset
                 lacks a selected task (see also :class:`KeyframeDataset`).
         """
-        from ..sim.suites import suite_task_ids
-
         try:
             suite = suite_task_ids(data.suite)
         except ValueError as exc:
@@ -164,8 +166,11 @@ class KeyframeDataset(Dataset):
             if path in self._arrays:
                 xyz = self._arrays[path]["target_xyz"][k]
             else:
-                with h5py.File(path, "r") as f:
-                    xyz = f["target_xyz"][k]
+                try:
+                    with h5py.File(path, "r") as f:
+                        xyz = f["target_xyz"][k]
+                except OSError as exc:
+                    raise _corrupt_h5(path.parent, exc) from None
             out.append((str(meta["task"]), np.asarray(xyz, dtype=np.float64)))
         return out
 
@@ -185,14 +190,27 @@ class KeyframeDataset(Dataset):
 
         if path in self._arrays:
             return contextlib.nullcontext(self._arrays[path])
-        if not self.in_memory:
-            return h5py.File(path, "r")
-        with h5py.File(path, "r") as f:
-            self._arrays[path] = {name: f[name][()] for name in _FIELDS}
+        try:
+            if not self.in_memory:
+                return h5py.File(path, "r")
+            with h5py.File(path, "r") as f:
+                self._arrays[path] = {name: f[name][()] for name in _FIELDS}
+        except DatasetError:
+            raise
+        except OSError as exc:  # checked when the dataset was opened, so damaged since, or in its data
+            raise _corrupt_h5(path.parent, exc) from None
         return contextlib.nullcontext(self._arrays[path])
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         path, k, meta = self._items[i]
+        try:
+            return self._item(path, k, meta)
+        except DatasetError:
+            raise
+        except OSError as exc:  # a chunk of the h5 file that cannot be read (the open-time check reads no data)
+            raise _corrupt_h5(path.parent, exc) from None
+
+    def _item(self, path: Path, k: int, meta: dict[str, Any]) -> dict[str, Any]:
         v = self._views[path]
         with self._episode_arrays(path) as f:
             obs = raw_to_observation(
@@ -218,6 +236,107 @@ _FIELDS = (
     "ignore_collision",
 )  # fmt: skip
 """The per-keyframe datasets of ``keyframes.h5`` a sample reads."""
+
+_META_KEYS = ("task", "num_keyframes", "episode_id", "instruction", "variation")
+"""The ``meta.json`` fields a sample reads."""
+
+_TRAILING = {"rgb": 4, "depth_mm": 3, "intrinsics": 3, "cam_to_world": 3, "proprio": 1, "target_xyz": 1,
+             "target_quat": 1, "gripper_open": 0, "ignore_collision": 0}  # fmt: skip
+"""Dimensions after the keyframe axis of each dataset of ``keyframes.h5``."""
+
+_FIXED = {"intrinsics": (3, 3), "cam_to_world": (4, 4), "target_xyz": (3,), "target_quat": (4,)}
+"""Trailing shapes that never vary (after the view axis for the cameras)."""
+
+REGENERATE = "delete the episode directory and re-run `spatialactor demos` to regenerate it"
+
+
+def _read_manifest(root: Path) -> dict[str, Any]:
+    """``manifest.json`` of a dataset; {} when there is none (datasets written by hand).
+
+    Raises:
+        DatasetError: it exists but is not a JSON object (truncated, zero bytes, garbage); names it.
+    """
+    path = Path(root) / "manifest.json"
+    if not path.exists():
+        return {}
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{path} is corrupt or truncated ({_reason(exc)}); restore it, or regenerate the "
+                           "dataset with `spatialactor demos`") from None  # fmt: skip
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} is not a JSON object (got {type(manifest).__name__})")
+    return manifest
+
+
+def _read_meta(ep: Path) -> dict[str, Any]:
+    """An episode's ``meta.json``, which must parse to an object naming its task.
+
+    Raises:
+        DatasetError: naming the episode, when it is truncated, empty, garbage or lacks ``task``.
+    """
+    try:
+        meta = json.loads((ep / "meta.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"episode {ep}: meta.json is corrupt or truncated ({_reason(exc)}); {REGENERATE}") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("task"), str):
+        raise DatasetError(f"episode {ep}: meta.json is not an episode record (no 'task'); {REGENERATE}")
+    return meta
+
+
+def _check_episode(ep: Path, meta: dict[str, Any]) -> None:
+    """Cheap consistency checks of one episode, without reading any image: ``meta.json`` has the
+    fields a sample reads, and ``keyframes.h5`` opens and holds every dataset, with one entry per
+    keyframe of ``meta.json`` and the same views and image size in every camera dataset.
+
+    Raises:
+        DatasetError: naming the episode and what is wrong.
+    """
+    import h5py
+
+    missing = [k for k in _META_KEYS if k not in meta]
+    if missing:
+        raise DatasetError(f"episode {ep}: meta.json lacks {', '.join(missing)}; {REGENERATE}")
+    n = meta["num_keyframes"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise DatasetError(f"episode {ep}: meta.json num_keyframes={n!r} is not a positive integer; {REGENERATE}")
+    path = ep / "keyframes.h5"
+    try:
+        with h5py.File(path, "r") as f:
+            absent = [name for name in _FIELDS if not isinstance(f.get(name), h5py.Dataset)]
+            if absent:
+                raise DatasetError(f"episode {ep}: keyframes.h5 lacks the dataset(s) {', '.join(absent)}; {REGENERATE}")
+            shapes = {name: tuple(f[name].shape) for name in _FIELDS}
+    except DatasetError:
+        raise
+    except OSError as exc:
+        raise _corrupt_h5(ep, exc) from None
+    problems = [f"{name} {shape}" for name, shape in shapes.items() if len(shape) != 1 + _TRAILING[name]]
+    problems += [f"{name} {shape}" for name, shape in shapes.items()
+                 if name in _FIXED and shape[-len(_FIXED[name]) :] != _FIXED[name]]  # fmt: skip
+    if problems:
+        raise DatasetError(f"episode {ep}: keyframes.h5 has malformed dataset(s): {', '.join(problems)}; {REGENERATE}")
+    lengths = {name: shape[0] for name, shape in shapes.items()}
+    if set(lengths.values()) != {n}:
+        wrong = ", ".join(f"{name} {k}" for name, k in lengths.items() if k != n)
+        raise DatasetError(f"episode {ep}: meta.json has {n} keyframes but keyframes.h5 has {wrong}; {REGENERATE}")
+    cams = {name: shapes[name][1] for name in ("rgb", "depth_mm", "intrinsics", "cam_to_world")}
+    names = meta.get("views")
+    if len(set(cams.values())) != 1 or (isinstance(names, list) and len(names) != shapes["rgb"][1]):
+        listed = f"; meta.json views {names}" if isinstance(names, list) else ""
+        raise DatasetError(f"episode {ep}: keyframes.h5 camera datasets disagree on the number of views "
+                           f"({', '.join(f'{k} {v}' for k, v in cams.items())}{listed}); {REGENERATE}")  # fmt: skip
+    if shapes["rgb"][2:4] != shapes["depth_mm"][2:4]:
+        raise DatasetError(f"episode {ep}: keyframes.h5 rgb images {shapes['rgb'][2:4]} and depth images "
+                           f"{shapes['depth_mm'][2:4]} differ in size; {REGENERATE}")  # fmt: skip
+
+
+def _reason(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
+
+
+def _corrupt_h5(ep: Path, exc: BaseException) -> DatasetError:
+    return DatasetError(f"episode {ep}: keyframes.h5 is truncated or corrupt ({_reason(exc)}); {REGENERATE}")
 
 
 def _view_indices(ep: Path, meta: dict[str, Any], views: Sequence[str]) -> list[int]:

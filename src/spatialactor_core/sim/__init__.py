@@ -7,6 +7,6 @@ registration mechanism); every other module imports ManiSkill lazily, inside fun
 
 from __future__ import annotations
 
-from .suites import SUITES, suite_task_ids
+from ..suites import SUITES, suite_task_ids
 
 __all__ = ["SUITES", "suite_task_ids"]

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CAMERA_NAMES", "CameraRig", "CameraSpec", "DEFAULT_CAMERAS"]
+from ..sensors import CAMERA_NAMES
 
-CAMERA_NAMES: tuple[str, ...] = ("front", "left_shoulder", "right_shoulder", "wrist")
+__all__ = ["CameraRig", "CameraSpec", "DEFAULT_CAMERAS"]
 
 
 @dataclass(frozen=True)

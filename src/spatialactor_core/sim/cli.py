@@ -1,7 +1,7 @@
 """``spatialactor demos`` and ``spatialactor eval``: argparse subcommands of the simulation.
 
-``add_subcommands(subparsers)`` registers both on the main CLI's subparsers object; each handler
-returns an exit code and turns bad input into a one-line error naming the field or file.
+Both are added through the ``spatialactor_add_commands`` hook, like any plugin's commands; each
+handler returns an exit code and turns bad input into a one-line error naming the field or file.
 Heavy imports (ManiSkill, torch) happen inside the handlers.
 """
 
@@ -13,8 +13,9 @@ import sys
 from pathlib import Path
 
 from ..errors import SpatialActorError
+from ..hookspecs import hookimpl
 
-__all__ = ["add_subcommands", "cmd_demos", "cmd_eval"]
+__all__ = ["cmd_demos", "cmd_eval", "default_eval_dir", "spatialactor_add_commands"]
 
 NOISE_CHOICES = ("light", "middle", "heavy", "holes", "flying_pixels", "depth_gaussian")
 PERTURB_CHOICES = ("mo_size", "ro_size", "camera_pose")
@@ -26,7 +27,7 @@ def _error(msg: str) -> int:
 
 
 def _check_suite(suite: str) -> str | None:
-    from .suites import SUITES
+    from ..suites import SUITES
 
     if suite in SUITES or suite.startswith("SA-"):
         return None
@@ -34,68 +35,97 @@ def _check_suite(suite: str) -> str | None:
 
 
 def cmd_demos(args: argparse.Namespace) -> int:
-    """Handler of ``spatialactor demos``."""
+    """Handler of ``spatialactor demos``: every argument is checked before anything is written."""
     if (msg := _check_suite(args.suite)) is not None:
         return _error(msg)
     if args.per_variation < 1:
         return _error(f"--per-variation must be >= 1, got {args.per_variation}")
     if args.workers < 1:
         return _error(f"--workers must be >= 1, got {args.workers}")
+    from ..outdirs import check_output_dir
     from .demos import generate_demos
 
     try:
+        check_output_dir(args.out, "--out")
         summary = generate_demos(args.suite, args.per_variation, args.out, workers=args.workers, seed0=args.seed)
-    except ValueError as e:
+    except (ValueError, SpatialActorError) as e:
         return _error(str(e))
     print(json.dumps(summary, indent=2))
     return 0
 
 
-def _load_policy(spec: str):
-    """``(factory, name, camera rig)`` for ``oracle``, ``random`` or a checkpoint path; a
-    checkpoint is evaluated with the views and image size it was trained on."""
+def _load_policy(spec: str, args: argparse.Namespace):
+    """``(factory, name, camera rig, checkpoint)`` for ``oracle``, ``random`` or a checkpoint path
+    (``checkpoint`` None for the first two); a checkpoint is evaluated with the views and image
+    size it was trained on, its kinds from the plugins the global options select."""
     from .policies import OraclePolicy, RandomPolicy
 
     if spec == "oracle":
-        return OraclePolicy, "oracle", None
+        return OraclePolicy, "oracle", None, None
     if spec == "random":
-        return RandomPolicy, "random", None
+        return RandomPolicy, "random", None, None
     path = Path(spec)
     if not path.exists():
         raise FileNotFoundError(f"--policy {spec!r}: no such checkpoint file (or use 'oracle' / 'random')")
-    from spatialactor_core.policy_io import camera_rig_of, find_checkpoint, load_policy
+    from ..checkpoints import find_checkpoint
+    from ..cli_args import catalog_from_args
+    from ..devices import resolve_device
+    from ..policy_io import LearnedPolicy, camera_rig_of
 
     ckpt = find_checkpoint(path)
-    return (lambda: load_policy(ckpt)), str(path), camera_rig_of(ckpt)
+    device = str(resolve_device(args.device))
+    catalog = catalog_from_args(args) if hasattr(args, "no_plugin") else None
+    return (lambda: LearnedPolicy.load(ckpt, catalog, device=device)), str(path), camera_rig_of(ckpt), ckpt
+
+
+def default_eval_dir(checkpoint: Path, suite: str, noise: str | None, perturb: str | None) -> Path:
+    """Where ``eval`` without ``--out`` writes a checkpoint's evaluation: under the run directory it
+    belongs to (``<run>/eval/<checkpoint>-<suite>-<noise>[-<perturb>]``), or under a standalone
+    checkpoint directory itself (``<checkpoint>/eval/<suite>-<noise>[-<perturb>]``); never into the
+    working directory."""
+    checkpoint = Path(checkpoint)
+    tail = f"{suite}-{noise or 'none'}" + (f"-{perturb}" if perturb else "")
+    if checkpoint.parent.name == "checkpoints":
+        return checkpoint.parent.parent / "eval" / f"{checkpoint.name}-{tail}"
+    return checkpoint / "eval" / tail
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    """Handler of ``spatialactor eval``."""
+    """Handler of ``spatialactor eval``: every argument is checked before an episode runs."""
     if (msg := _check_suite(args.suite)) is not None:
         return _error(msg)
     if args.episodes < 1:
         return _error(f"--episodes must be >= 1, got {args.episodes}")
-    try:
-        factory, name, camera_rig = _load_policy(args.policy)
-    except (FileNotFoundError, SpatialActorError) as e:
-        return _error(str(e))
-    from .evaluate import evaluate
+    if args.max_keyframes < 1:
+        return _error(f"--max-keyframes must be >= 1, got {args.max_keyframes}")
+    from ..outdirs import check_output_dir
+    from .evaluate import checkpoint_identity, evaluate
 
-    out = args.out or f"eval_out/{Path(name).stem}_{args.suite}"
+    noise = None if args.noise == "none" else args.noise
     try:
+        if args.out is not None:
+            check_output_dir(args.out, "--out")
+        factory, name, camera_rig, ckpt = _load_policy(args.policy, args)
+        if args.out is None and ckpt is None:
+            return _error(f"--out is required with --policy {args.policy} (a checkpoint's evaluation defaults to "
+                          "<run>/eval/<checkpoint>-<suite>-<noise> under its run directory)")  # fmt: skip
+        out = Path(args.out) if args.out is not None else default_eval_dir(ckpt, args.suite, noise, args.perturb)
+        check_output_dir(out, "--out" if args.out is not None else "evaluation directory (default of --out)")
         summary = evaluate(
-            factory, args.suite, episodes=args.episodes, seeds=args.seeds, noise=args.noise,
-            perturb=args.perturb, out_dir=out, videos=args.videos, policy_name=name, camera_rig=camera_rig,
-        )
-    except ValueError as e:
+            factory, args.suite, episodes=args.episodes, seeds=args.seeds, noise=noise, perturb=args.perturb,
+            out_dir=out, videos=args.videos, policy_name=name, camera_rig=camera_rig, max_keyframes=args.max_keyframes,
+            policy_id=checkpoint_identity(ckpt) if ckpt is not None else None,
+        )  # fmt: skip
+    except (FileNotFoundError, ValueError, SpatialActorError) as e:
         return _error(str(e))
-    print((Path(out) / "results.md").read_text())
-    print(f"mean success: {100 * summary.get('mean', 0.0):.1f}%  (results in {out}/results.json)")
+    print((out / "results.md").read_text())
+    print(f"mean success: {100 * summary.get('mean', 0.0):.1f}%  (results in {out / 'results.json'})")
     return 0
 
 
-def add_subcommands(subparsers) -> None:
-    """Add ``demos`` and ``eval`` to an ``argparse`` subparsers object."""
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``demos`` and ``eval``."""
     p = subparsers.add_parser(
         "demos",
         help="generate motion-planned keyframe demos for a task suite",
@@ -119,8 +149,16 @@ def add_subcommands(subparsers) -> None:
     e.add_argument("--suite", required=True, help="suite name (core, smoke) or a task id SA-...-v1")
     e.add_argument("--episodes", type=int, default=25, help="episodes per task and seed (default 25)")
     e.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="evaluation seeds (default 0 1 2)")
-    e.add_argument("--noise", choices=NOISE_CHOICES, default=None, help="eval-time depth noise (default none)")
+    e.add_argument("--noise", choices=("none", *NOISE_CHOICES), default=None,
+                   help="eval-time depth noise (default none, clean depth, as `ablate --noise none`)")
     e.add_argument("--perturb", choices=PERTURB_CHOICES, default=None, help="Colosseum-style perturbation")
-    e.add_argument("--out", default=None, help="output directory (default eval_out/<policy>_<suite>)")
+    e.add_argument("--out", default=None,
+                   help="output directory; required for oracle and random. Default for a checkpoint: "
+                   "<run>/eval/<checkpoint>-<suite>-<noise>[-<perturb>] in its run directory "
+                   "(<checkpoint>/eval/... for a standalone checkpoint), never the working directory")
+    e.add_argument("--max-keyframes", type=int, default=25,
+                   help="keyframe steps per episode (default 25, the default of a config's eval.max_keyframes)")
+    e.add_argument("--device", default="cpu",
+                   help="torch device of a checkpoint policy (default cpu, as ablate and reproduce evaluate)")
     e.add_argument("--videos", type=int, default=0, help="mp4 videos of the first N episodes per task")
     e.set_defaults(func=cmd_eval)

@@ -3,8 +3,8 @@
 ``generate_demos(suite, per_variation, out_dir, workers, seed0)`` produces ``per_variation``
 successful demos for every variation of every task of the suite. Work is split into units
 ``(task, variation, slot)``; each unit tries the deterministic seeds
-``seed0 + 100_000 * variation + 1_000 * slot + j`` (``j = 0, 1, ...``, at most ``max_attempts``)
-until one attempt succeeds. Only successful demos are kept; failed attempts are recorded under
+:func:`~spatialactor_core.seeds.demo_seeds` (``seed0 + 100_000 * variation + 1_000 * slot + j``,
+``j = 0, 1, ...``, at most ``max_attempts``) until one attempt succeeds. Only successful demos are kept; failed attempts are recorded under
 ``failures/`` and counted. Units run in ``workers`` spawned processes (one env per task and
 process, the renderer warmed once per process). The run is resumable: finished units and
 recorded failed attempts are skipped (layout and atomicity: :mod:`.episode_store`).
@@ -22,8 +22,11 @@ scene at every reset to remove that, at ~0.2 s per episode.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,21 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from ..seeds import demo_seeds
+from ..suites import suite_task_ids
 from . import episode_store as store
-from .suites import suite_task_ids
 
-__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "unit_seeds"]
-
-SEED_VARIATION_STRIDE = 100_000
-SEED_SLOT_STRIDE = 1_000
-
-
-def unit_seeds(seed0: int, variation: int, slot: int, max_attempts: int) -> list[int]:
-    """The seeds tried, in order, for demo ``slot`` of ``variation``."""
-    if max_attempts > SEED_SLOT_STRIDE:
-        raise ValueError(f"max_attempts={max_attempts} exceeds the seed stride {SEED_SLOT_STRIDE}")
-    base = seed0 + SEED_VARIATION_STRIDE * variation + SEED_SLOT_STRIDE * slot
-    return [base + j for j in range(max_attempts)]
+__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "require_tasks"]
 
 
 def make_env(task_id: str, *, camera_rig: dict | None = None, perturb: Any = None, **kwargs: Any):
@@ -81,23 +74,41 @@ class DemoEnv:
 
     @classmethod
     def create(cls, task_id: str, scratch: Path, camera_rig: dict | None = None) -> DemoEnv:
+        """Build the env stack of ``task_id``.
+
+        ManiSkill's ``RecordEpisode`` opens an output file when it is built; each episode is written
+        elsewhere (:meth:`write_trajectory`), so that file is only a handle. It is created in a
+        private directory under ``scratch`` (``.scratch-<pid>-*``), which is deleted at once, the
+        open handle staying valid (POSIX), so that no worker leaves a file behind, whether it
+        finishes, fails or is killed.
+        """
         from mani_skill.utils.wrappers.record import RecordEpisode
 
         from .observation import warm_renderer
         from .recording import StepLog
 
         scratch.mkdir(parents=True, exist_ok=True)
-        log = StepLog(make_env(task_id, camera_rig=camera_rig))
-        env = RecordEpisode(
-            log,
-            output_dir=str(scratch),
-            trajectory_name=f"scratch-{task_id}-{os.getpid()}",  # one open file per task and process
-            save_video=False,
-            save_on_reset=False,
-            record_reward=False,
-            source_type="motionplanning",
-            source_desc="spatialactor_core.sim.solutions (mplib screw motions, chain-checked)",
-        )
+        private = Path(tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-", dir=scratch))
+        log = None
+        try:
+            log = StepLog(make_env(task_id, camera_rig=camera_rig))
+            env = RecordEpisode(
+                log,
+                output_dir=str(private),
+                trajectory_name=f"scratch-{task_id}",
+                save_video=False,
+                save_on_reset=False,
+                record_reward=False,
+                clean_on_close=False,  # closing writes nothing: the scratch file is gone by then
+                source_type="motionplanning",
+                source_desc="spatialactor_core.sim.solutions (mplib screw motions, chain-checked)",
+            )
+        except BaseException:
+            if log is not None:
+                log.close()
+            raise
+        finally:
+            shutil.rmtree(private, ignore_errors=True)
         env.reset(seed=0)
         warm_renderer(env)
         return cls(task_id, env, log, scratch)
@@ -162,6 +173,37 @@ class DemoEnv:
 
 _ENVS: dict[str, DemoEnv] = {}
 
+SCRATCH_PREFIX = ".scratch-"
+"""Name prefix of a worker's private scratch directory, ``.scratch-<pid>-*`` (see :meth:`DemoEnv.create`)."""
+
+
+def _remove_stale_scratch(root: Path) -> None:
+    """Delete scratch left in ``root`` by processes that are gone: ``.scratch-<pid>-*`` of a worker
+    killed while building its env, and the ``.scratch/scratch-<task>-<pid>.{h5,json}`` files of
+    earlier versions, which kept one file per worker for good."""
+    stale = [(p, p.name[len(SCRATCH_PREFIX) :].split("-", 1)[0]) for p in root.glob(f"{SCRATCH_PREFIX}*")]
+    stale += [(p, p.stem.rsplit("-", 1)[-1]) for p in root.glob(".scratch/scratch-*")]
+    for path, pid in stale:
+        if pid.isdigit() and not _alive(int(pid)):
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        (root / ".scratch").rmdir()  # only when empty
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process's own scratch is never on disk
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
 
 def _get_env(task_id: str, scratch: Path, camera_rig: dict | None) -> DemoEnv:
     if task_id not in _ENVS:
@@ -177,7 +219,7 @@ def _run_unit(args: tuple) -> dict[str, Any]:
 
     root, task_id, variation, slot, seeds, camera_rig, exact = args
     root = Path(root)
-    demo = _get_env(task_id, root / ".scratch", camera_rig)
+    demo = _get_env(task_id, root, camera_rig)
     failed = 0
     for seed in seeds:
         fpath = store.failure_path(root, task_id, variation, seed)
@@ -223,6 +265,20 @@ def _run_unit(args: tuple) -> dict[str, Any]:
     return {"ok": False, "failed": failed, "task": task_id}
 
 
+def require_tasks(task_ids: list[str], suite: str) -> None:
+    """Refuse task ids that no task of :mod:`.tasks` registers, listing the known ones.
+
+    Raises:
+        ValueError: naming the unknown ids, the ``--suite`` value and the known task ids.
+    """
+    from .tasks import TASKS
+
+    unknown = [t for t in task_ids if t not in TASKS]
+    if unknown:
+        raise ValueError(f"--suite {suite!r}: unknown task id(s) {', '.join(unknown)}; known tasks: "
+                         f"{', '.join(sorted(TASKS))}")  # fmt: skip
+
+
 def generate_demos(
     suite: str,
     per_variation: int,
@@ -239,7 +295,7 @@ def generate_demos(
     """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
 
     Args:
-        suite: a suite name of :data:`~spatialactor_core.sim.suites.SUITES` or a task id.
+        suite: a suite name of :data:`~spatialactor_core.suites.SUITES` or a task id.
         per_variation: successful demos per (task, variation).
         out_dir: dataset root (outside git).
         workers: processes (``multiprocessing`` spawn); 1 runs in this process.
@@ -255,16 +311,24 @@ def generate_demos(
         ``failed_attempts_total``, ``units_given_up``, ``per_task`` counts, ``seconds``.
 
     Raises:
-        ValueError: on an unknown suite or a manifest of a different generation config.
+        ValueError: on an unknown suite or task id (the known ones are listed), a manifest of a
+            different generation config, or a corrupt ``manifest.json`` or episode ``meta.json``
+            (the file is named); all before anything is written.
+        ConfigError: ``out_dir`` is a file or not writable.
     """
     from tqdm import tqdm
 
+    from ..outdirs import check_output_dir
     from .tasks import TASKS
 
     if per_variation < 1:
         raise ValueError(f"per_variation must be >= 1, got {per_variation}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     root = Path(out_dir)
     task_ids = suite_task_ids(suite)
+    require_tasks(task_ids, suite)
+    check_output_dir(root, "demo directory")
     manifest = {
         "format": store.FORMAT_VERSION,
         "suite": suite,
@@ -275,7 +339,7 @@ def generate_demos(
     }
     mpath = root / "manifest.json"
     if mpath.exists():
-        old = json.loads(mpath.read_text())
+        old = store.read_json(mpath)
         keys = ("seed0", "camera_rig", "exact")
         if {k: old.get(k) for k in keys} != {k: manifest[k] for k in keys}:
             raise ValueError(f"{mpath} was generated with a different config: {old}; use a new --out")
@@ -283,8 +347,11 @@ def generate_demos(
         manifest["per_variation"] = max(per_variation, int(old.get("per_variation", 0)))
     else:
         manifest["per_variation"] = per_variation
+    for ep in store.episode_dirs(root):  # the finished episodes are skipped: each must be readable
+        store.read_json(ep / "meta.json")
     store.atomic_write_json(mpath, manifest)
     store.remove_stale_tmp(root)
+    _remove_stale_scratch(root)
 
     done = {(d.parent.name, d.name.split("_")[0], d.name.split("_")[1]) for d in store.episode_dirs(root)}
     units = []
@@ -295,7 +362,7 @@ def generate_demos(
             for i in range(per_variation):
                 if (task_id, f"v{v:02d}", f"i{i:04d}") in done:
                     continue
-                units.append((str(root), task_id, v, i, unit_seeds(seed0, v, i, max_attempts), camera_rig, exact))
+                units.append((str(root), task_id, v, i, demo_seeds(seed0, v, i, max_attempts), camera_rig, exact))
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []
     bar = tqdm(total=len(units), desc=f"demos {suite}", disable=not progress, unit="demo")

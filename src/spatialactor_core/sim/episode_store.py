@@ -17,7 +17,7 @@ run leaves no half-written episode; stale ``.tmp-*`` directories are removed on 
 The directory listing is the source of truth, ``index.json`` a convenience rebuilt from it.
 
 ``keyframes.h5`` datasets (``K`` keyframes, ``V`` views): ``rgb (K,V,H,W,3) uint8``,
-``depth_mm (K,V,H,W) int16`` (raw sim units, see :mod:`~spatialactor_core.sim.observation`),
+``depth_mm (K,V,H,W) int16`` (raw sim units, see :mod:`~spatialactor_core.sensors`),
 ``intrinsics (K,V,3,3)``, ``cam_to_world (K,V,4,4)`` (OpenCV camera -> robot base),
 ``proprio (K,P)``, ``target_xyz (K,3)``, ``target_quat (K,4)`` (wxyz, base frame),
 ``gripper_open (K,)``, ``ignore_collision (K,)``, ``keyframe_index (K,)`` (state index of the
@@ -38,7 +38,7 @@ import numpy as np
 
 from ..atomic import atomic_write_text
 from .keyframes import Keyframe
-from .observation import RawFrame
+from ..sensors import RawFrame
 
 __all__ = [
     "FORMAT_VERSION",
@@ -46,6 +46,7 @@ __all__ = [
     "episode_dirs",
     "episode_name",
     "failure_path",
+    "read_json",
     "rebuild_index",
     "remove_stale_tmp",
     "write_keyframes_h5",
@@ -57,6 +58,27 @@ FORMAT_VERSION = 1
 def atomic_write_json(path: Path, data: Any) -> None:
     """Write ``data`` as json to ``path`` via a temporary file and ``os.replace``."""
     atomic_write_text(Path(path), json.dumps(data, indent=2, default=_json_default))
+
+
+def read_json(
+    path: Path,
+    remedy: str = "restore or delete it (an episode: delete its directory, and re-running regenerates it)",
+) -> dict[str, Any]:
+    """A JSON object (a manifest, an index, an episode's ``meta.json``, evaluation results).
+
+    Raises:
+        ValueError: it cannot be read, is truncated, empty or not an object; names the file and
+            ``remedy``.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        detail = " ".join(str(exc).split())[:200]
+        raise ValueError(f"{path} is corrupt or truncated ({detail}); {remedy}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is corrupt: expected a JSON object, got {type(data).__name__}; {remedy}")
+    return data
 
 
 def _json_default(o: Any) -> Any:
@@ -97,7 +119,7 @@ def rebuild_index(root: Path) -> dict[str, Any]:
     root = Path(root)
     episodes = []
     for d in episode_dirs(root):
-        meta = json.loads((d / "meta.json").read_text())
+        meta = read_json(d / "meta.json")
         meta["path"] = str(d.relative_to(root))
         episodes.append(meta)
     failures = sorted(str(p.relative_to(root)) for p in (root / "failures").glob("*/*.json"))

@@ -1,7 +1,7 @@
 """Closed-loop evaluation of keyframe policies on a task suite, resumable, with videos.
 
 For every task of the suite, every seed ``s`` of ``seeds`` and episode ``e < episodes``, the env is
-reset with seed ``10_000_000 + 100_000 * s + e`` (disjoint from demo seeds) and variation
+reset with seed :func:`~spatialactor_core.seeds.episode_seed` ``(s, e)`` (disjoint from demo seeds) and variation
 ``e mod num_variations`` (balanced coverage). Each keyframe step renders the camera rig,
 optionally applies the evaluation depth noise, asks the policy for an action and executes it
 with :class:`~.executor.KeyframeExecutor` (at most ``max_keyframes``). An episode succeeds if the
@@ -10,7 +10,10 @@ success, a planning failure or the keyframe limit.
 
 Results go to ``<out_dir>/results.json``, rewritten atomically after every episode and keyed by
 ``task|seed|episode``: a killed evaluation resumes where it stopped, without duplicates, provided
-it is re-run with the same configuration (otherwise it refuses, naming the differing field).
+it is re-run with the same configuration (otherwise it refuses, naming the differing field). A
+checkpoint policy is identified by its config hash and the sha256 of its weights
+(:func:`checkpoint_identity`), not by its path: another checkpoint written to the same path is
+refused, naming both, instead of merging two models' episodes into one table.
 ``results.md`` holds the table: per task, the mean and std over seeds of the per-seed success
 rate, and per-variation success pooled over seeds.
 """
@@ -25,16 +28,71 @@ from typing import Any
 
 import numpy as np
 
-from .episode_store import atomic_write_json
-from .suites import suite_task_ids
+from ..seeds import episode_seed
+from ..suites import suite_task_ids
+from .episode_store import atomic_write_json, read_json
 
-__all__ = ["episode_seed", "evaluate", "summarize"]
-
-EVAL_SEED_BASE = 10_000_000
+__all__ = ["checkpoint_identity", "evaluate", "summarize"]
 
 
-def episode_seed(seed: int, episode: int) -> int:
-    return EVAL_SEED_BASE + 100_000 * seed + episode
+def checkpoint_identity(checkpoint: str | Path) -> dict[str, str]:
+    """What an evaluation of a checkpoint is keyed by: ``config_hash`` (of its resolved pipeline
+    config) and ``weights_sha256`` (of its weights file, as its ``config.json`` records it; computed
+    for checkpoints older than that record).
+
+    Raises:
+        WeightsError: the config or the weights file cannot be read (the path is named).
+    """
+    from ..checkpoints import CONFIG_FILE, WEIGHTS_FILE, file_sha256, read_checkpoint_config
+    from ..checkpoints.integrity import recorded_sha256
+    from ..errors import WeightsError
+
+    directory = Path(checkpoint)
+    _, config_hash = read_checkpoint_config(directory)
+    digest = recorded_sha256(directory / CONFIG_FILE).get(WEIGHTS_FILE)
+    if digest is None:
+        try:
+            digest = file_sha256(directory / WEIGHTS_FILE)
+        except OSError as exc:
+            raise WeightsError(f"{directory / WEIGHTS_FILE}: cannot read weights: {exc.strerror}") from None
+    return {"config_hash": str(config_hash), "weights_sha256": str(digest)}
+
+
+def _describe(name: Any, identity: Any) -> str:
+    if not isinstance(identity, dict):
+        return f"{name!r} (no checkpoint identity recorded)"
+    return (f"{name!r} (config hash {identity.get('config_hash')}, weights sha256 "
+            f"{str(identity.get('weights_sha256'))[:16]}...)")  # fmt: skip
+
+
+def _read_results(rpath: Path) -> dict[str, Any]:
+    """A previous run's ``results.json``.
+
+    Raises:
+        ValueError: it is truncated, empty or not a results file; names it.
+    """
+    old = read_json(rpath, "delete it to evaluate from scratch, or use another --out")
+    if not (isinstance(old.get("config"), dict) and isinstance(old.get("episodes"), dict)):
+        raise ValueError(f"{rpath} is not an evaluation results file (no 'config' and 'episodes' objects); "
+                         "delete it, or use another --out")  # fmt: skip
+    return old
+
+
+def _check_resumable(rpath: Path, old: dict[str, Any], config: dict[str, Any]) -> None:
+    """Refuse to add this run's episodes to ``old`` (a previous run's results) unless both evaluate
+    the same policy under the same settings (more episodes or seeds are allowed)."""
+    was, now = old["config"].get("policy_id"), config["policy_id"]
+    legacy = "policy_id" not in old["config"]  # written before identities were recorded: known by name only
+    if not legacy and json.dumps(was, sort_keys=True) != json.dumps(now, sort_keys=True):
+        raise ValueError(
+            f"{rpath} holds episodes of {_describe(old['config'].get('policy'), was)}, but this run evaluates "
+            f"{_describe(config['policy'], now)}: the two would be merged into one table; use another --out"
+        )
+    for k, v in config.items():
+        if k in ("episodes", "seeds", "policy_id") or (k == "policy" and now is not None and not legacy):
+            continue  # growing the evaluation is allowed; a checkpoint is known by its identity, not its path
+        if json.dumps(old["config"].get(k)) != json.dumps(v):
+            raise ValueError(f"{rpath} has config {k}={old['config'].get(k)!r}, this run has {v!r}; use another --out")
 
 
 def _noise_fn(noise):
@@ -157,10 +215,11 @@ def evaluate(
     seeds: list[int] | tuple[int, ...] = (0, 1, 2),
     noise: Any = None,
     perturb: str | dict | None = None,
-    out_dir: str | Path = "eval_out",
+    out_dir: str | Path | None = None,
     videos: int = 0,
     *,
     policy_name: str = "custom",
+    policy_id: dict[str, str] | None = None,
     max_keyframes: int = 25,
     camera_rig: dict | None = None,
     progress: bool = True,
@@ -174,15 +233,23 @@ def evaluate(
         episodes: episodes per task and seed.
         seeds: evaluation seeds; mean and std are over these.
         noise: eval-time depth noise, a name (``light``/``middle``/``heavy``/sensor models) or a
-            :class:`~spatialactor_core.data.noise.NoiseSpec`; None for clean depth.
+            :class:`~spatialactor_core.data.noise.NoiseSpec`; None (or ``"none"``) for clean depth.
         perturb: a perturbation name of :data:`~.perturb.PERTURBATIONS` or a dict of fields.
-        out_dir: where results, table and videos go.
+        out_dir: where results, table and videos go (required: nothing is written to the working
+            directory by default).
         videos: record mp4s of the first ``videos`` episodes of the first seed of every task.
-        policy_name: recorded in the config (resuming requires the same name).
+        policy_name: recorded in the config (resuming requires the same name, unless ``policy_id``
+            identifies the policy).
+        policy_id: a checkpoint's :func:`checkpoint_identity`; resuming requires the same one.
         max_keyframes: keyframe steps per episode.
         camera_rig: camera rig fields.
         progress: tqdm progress bar.
         stop_after: stop after this many *new* episodes (tests of resuming).
+
+    Raises:
+        ValueError: an unknown suite or task id, or an ``out_dir`` whose ``results.json`` is corrupt
+            or holds another policy's or configuration's episodes; before any episode is run.
+        ConfigError: ``out_dir`` is a file or not writable.
     """
     import torch
     from tqdm import tqdm
@@ -192,13 +259,21 @@ def evaluate(
     from .perturb import PerturbSpec
     from .recording import StepLog
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    from ..outdirs import check_output_dir
+    from .demos import require_tasks
+
+    if out_dir is None:
+        raise TypeError("evaluate() needs out_dir: the directory its results, table and videos go to")
+    task_ids = suite_task_ids(suite)
+    require_tasks(task_ids, suite)
+    out = check_output_dir(out_dir, "evaluation directory")
     seeds = [int(s) for s in seeds]
+    noise = None if noise == "none" else noise  # as the configs' eval.noise spells clean depth
     noise_fn = _noise_fn(noise)
     PerturbSpec.coerce(perturb)  # validate early
     config = {
         "policy": policy_name,
+        "policy_id": dict(policy_id) if policy_id is not None else None,
         "suite": suite,
         "episodes": episodes,
         "seeds": seeds,
@@ -210,14 +285,10 @@ def evaluate(
     rpath = out / "results.json"
     records: dict[str, dict[str, Any]] = {}
     if rpath.exists():
-        old = json.loads(rpath.read_text())
-        for k, v in config.items():
-            if k in ("episodes", "seeds"):
-                continue  # growing the evaluation is allowed
-            if json.dumps(old["config"].get(k)) != json.dumps(v):
-                raise ValueError(f"{rpath} has config {k}={old['config'].get(k)!r}, this run has {v!r}; use another --out")
+        old = _read_results(rpath)
+        _check_resumable(rpath, old, config)
         records = old["episodes"]
-    task_ids = suite_task_ids(suite)
+    out.mkdir(parents=True, exist_ok=True)
     todo = [(t, s, e) for t in task_ids for s in seeds for e in range(episodes) if f"{t}|{s}|{e}" not in records]
     bar = tqdm(total=len(todo), desc=f"eval {policy_name}", disable=not progress, unit="ep")
     new = 0

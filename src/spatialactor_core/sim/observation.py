@@ -1,4 +1,4 @@
-"""The one place where ManiSkill sensor data becomes the project's :class:`Observation`.
+"""ManiSkill sensor data as raw captures (:class:`~spatialactor_core.sensors.RawFrame`) and observations.
 
 ManiSkill (minimal shader, CPU renderer) gives, per camera, ``rgb`` as ``(1, H, W, 3)`` uint8,
 ``depth`` as ``(1, H, W, 1)`` int16 millimetres along the optical axis (0 = nothing rendered), and
@@ -7,13 +7,10 @@ ManiSkill (minimal shader, CPU renderer) gives, per camera, ``rgb`` as ``(1, H, 
 this module returns is in the **robot-base frame** (``T_base_world = inverse(robot root pose)``):
 
 * ``cam_to_world``: ``T_base_world @ inverse(extrinsic_cv)`` (OpenCV camera -> base);
-* ``proprio`` (``P = 17``): arm joint positions (7), finger joint positions (2), TCP position
-  (3) and orientation as quaternion ``wxyz`` (4) in the base frame, and the last gripper command
-  as ``1.0`` open / ``0.0`` closed (1). See :data:`PROPRIO_LAYOUT`.
+* ``proprio``: the layout of :data:`~spatialactor_core.sensors.PROPRIO_LAYOUT`.
 
-The arrays are stored on disk in their raw sim form (uint8 RGB, int16 millimetres, matrices
-already in the base frame); :func:`raw_to_observation` converts both fresh captures and stored
-keyframes, so the conversion exists exactly once.
+The arrays are stored on disk in their raw sim form; :func:`~spatialactor_core.sensors.raw_to_observation`,
+below both the simulation and the datasets, converts fresh captures and stored keyframes alike.
 
 Render only at keyframes: step physics with ``obs_mode="state"`` and call :func:`capture` when an
 observation is needed. The first render of a process costs 4-8 s; :func:`warm_renderer` pays it
@@ -22,55 +19,12 @@ once, up front.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-import torch
-from jaxtyping import Float, UInt8
-from torch import Tensor
 
 from ..interfaces.types import Observation
+from ..sensors import RawFrame, raw_to_observation
 
-__all__ = [
-    "PROPRIO_DIM",
-    "PROPRIO_LAYOUT",
-    "RawFrame",
-    "base_pose_matrix",
-    "capture",
-    "capture_raw",
-    "pose_to_base",
-    "proprio_vector",
-    "raw_to_observation",
-    "warm_renderer",
-]
-
-PROPRIO_LAYOUT: dict[str, slice] = {
-    "arm_qpos": slice(0, 7),
-    "finger_qpos": slice(7, 9),
-    "tcp_xyz": slice(9, 12),
-    "tcp_quat": slice(12, 16),
-    "gripper_open": slice(16, 17),
-}
-PROPRIO_DIM = 17
-
-
-@dataclass(frozen=True)
-class RawFrame:
-    """One multi-view capture in raw sim units, camera matrices already in the base frame.
-
-    Attributes:
-        rgb: ``(V, H, W, 3)`` uint8.
-        depth_mm: ``(V, H, W)`` int16 millimetres, 0 = invalid.
-        intrinsics: ``(V, 3, 3)`` float32 pinhole matrices.
-        cam_to_base: ``(V, 4, 4)`` float32, OpenCV camera -> robot base.
-        proprio: ``(P,)`` float32, see :data:`PROPRIO_LAYOUT`.
-    """
-
-    rgb: np.ndarray
-    depth_mm: np.ndarray
-    intrinsics: np.ndarray
-    cam_to_base: np.ndarray
-    proprio: np.ndarray
+__all__ = ["base_pose_matrix", "capture", "capture_raw", "pose_to_base", "proprio_vector", "warm_renderer"]
 
 
 def base_pose_matrix(env) -> np.ndarray:
@@ -91,7 +45,7 @@ def pose_to_base(env, pose) -> tuple[np.ndarray, np.ndarray]:
 
 
 def proprio_vector(env, gripper_open: bool) -> np.ndarray:
-    """``(P,)`` proprioception of the current sim state (layout :data:`PROPRIO_LAYOUT`)."""
+    """``(P,)`` proprioception of the current sim state (layout :data:`~spatialactor_core.sensors.PROPRIO_LAYOUT`)."""
     agent = env.unwrapped.agent
     qpos = agent.robot.get_qpos()[0].cpu().numpy().astype(np.float32)  # (9,)
     xyz, quat = pose_to_base(env, agent.tcp.pose)
@@ -123,36 +77,6 @@ def capture_raw(env, views: tuple[str, ...], gripper_open: bool) -> RawFrame:
         cam_to_base=np.stack(c2b).astype(np.float32),  # (V, 4, 4)
         proprio=proprio_vector(env, gripper_open),
     )
-
-
-def raw_to_observation(
-    rgb: UInt8[np.ndarray, "*B V H W 3"] | UInt8[Tensor, "*B V H W 3"],
-    depth_mm: np.ndarray | Tensor,
-    intrinsics: Float[np.ndarray, "*B V 3 3"] | Float[Tensor, "*B V 3 3"],
-    cam_to_base: Float[np.ndarray, "*B V 4 4"] | Float[Tensor, "*B V 4 4"],
-    proprio: Float[np.ndarray, "*B P"] | Float[Tensor, "*B P"],
-    instruction: list[str] | None = None,
-) -> Observation | dict[str, Tensor]:
-    """Convert raw sim arrays to project conventions.
-
-    With ``instruction`` given, the inputs are batched (``B`` leading) and an :class:`Observation`
-    is returned; without, they are one sample (no batch axis) and a dict of tensors
-    ``rgb (V,3,H,W)``, ``depth (V,1,H,W)``, ``intrinsics``, ``cam_to_world``, ``proprio`` is returned.
-    """
-    rgb_t = torch.as_tensor(np.asarray(rgb)).float().div_(255.0)  # (*B, V, H, W, 3)
-    rgb_t = rgb_t.movedim(-1, -3).contiguous()  # (*B, V, 3, H, W)
-    depth_t = torch.as_tensor(np.asarray(depth_mm)).float().clamp_min_(0.0).div_(1000.0)  # (*B, V, H, W)
-    depth_t = depth_t.unsqueeze(-3)  # (*B, V, 1, H, W)
-    fields = {
-        "rgb": rgb_t,
-        "depth": depth_t,
-        "intrinsics": torch.as_tensor(np.asarray(intrinsics), dtype=torch.float32),
-        "cam_to_world": torch.as_tensor(np.asarray(cam_to_base), dtype=torch.float32),
-        "proprio": torch.as_tensor(np.asarray(proprio), dtype=torch.float32),
-    }
-    if instruction is None:
-        return fields
-    return Observation(instruction=list(instruction), **fields)
 
 
 def capture(env, views: tuple[str, ...] | None = None, gripper_open: bool = True) -> Observation:

@@ -1,42 +1,18 @@
-"""``spatialactor train``: thin argument parsing around :func:`~.trainer.train`."""
+"""``spatialactor train``: thin argument parsing around :func:`~.trainer.train`, added through the
+``spatialactor_add_commands`` hook like any plugin's command."""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-from typing import Any
 
-__all__ = ["add_resolution_args", "add_run_args", "add_subcommands"]
+from ..cli_args import add_resolution_args, add_run_args, catalog_from_args
+from ..hookspecs import hookimpl
 
-SET_HELP = (
-    "Override one field after resolution: PATH=VALUE (YAML value). A path starting with a slot or "
-    "'model' is relative to the pipeline, e.g. fusion.mid_channels=64, model.width=96, train.steps=100. "
-    "List the fields with `spatialactor fields model|data|train|eval|SLOT.KIND`."
-)
-
-
-def add_resolution_args(p: argparse.ArgumentParser) -> None:
-    """``--preset`` and ``--set``, shared by every command that resolves a registry entry."""
-    p.add_argument(
-        "--preset", default="paper", help="Model-size preset: 'paper' (as written) or one from registry.yaml, e.g. 'tiny'."
-    )
-    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
-
-
-def add_run_args(p: argparse.ArgumentParser, *, data_required: bool = True) -> None:
-    """Where data and runs live, and how to track them."""
-    p.add_argument(
-        "--data", type=Path, required=data_required, default=None,
-        help="Demonstration directory written by `spatialactor demos`.",
-    )  # fmt: skip
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="Runs directory (checkpoints, mlflow.db).")
-    p.add_argument("--resume", action="store_true", help="Continue an interrupted run from its last checkpoint.")
-    p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")
-    p.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu).")
+__all__ = ["cmd_train", "spatialactor_add_commands"]
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from ..cli import catalog_from_args
+    """Handler of ``spatialactor train``."""
     from .trainer import train
 
     cat = catalog_from_args(args)
@@ -53,8 +29,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_subcommands(sub: Any) -> None:
-    p = sub.add_parser(
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
         "train",
         help="Train a registry entry on local demonstrations (LAMB, warm-up + cosine, SE(3) aug).",
         description="Resolve NAME, then train it; checkpoints are written atomically every "

@@ -19,13 +19,15 @@ import torch
 from torch import nn
 
 from ..catalog import Catalog, Resolved
-from ..checkpoint import load_policy_weights
+from ..checkpoints import find_checkpoint, latest_checkpoint, load_policy_weights, load_training_state, save_training_state
 from ..config.base import config_hash
 from ..config.registry_file import flatten
+from ..devices import resolve_device
 from ..errors import ConfigError, SpatialActorError
+from ..outdirs import check_output_dir
+from ..seeds import step_seed
 from ..workspace import check_targets_inside
 from .augment import SE3Augmentation
-from .checkpoints import latest_checkpoint, load_training_state, save_training_state
 from .targets import make_target
 
 __all__ = ["TrainResult", "TrainingError", "run_dir_for", "train"]
@@ -42,7 +44,7 @@ class TrainResult:
     run_dir: Path
     checkpoint: Path
     steps: int
-    losses: list[dict[str, float]] = field(default_factory=list)
+    losses: list[dict[str, float | int]] = field(default_factory=list)  # per step: its number and loss terms
     mlflow_run_id: str | None = None
     reused: bool = False
 
@@ -51,10 +53,6 @@ def run_dir_for(runs_dir: Path, resolved: Resolved, data_fingerprint: str) -> Pa
     """``<runs_dir>/<entry>-<config hash>-d<data fingerprint>``: one directory per distinct resolved
     config and dataset (:attr:`~spatialactor_core.data.dataset.KeyframeDataset.fingerprint`)."""
     return Path(runs_dir) / f"{resolved.name}-{resolved.hash}-d{data_fingerprint[:8]}"
-
-
-def _step_generator(seed: int, step: int) -> torch.Generator:
-    return torch.Generator().manual_seed((seed * 1_000_003 + step) % (2**63 - 1))
 
 
 class _LossModule(nn.Module):
@@ -104,9 +102,10 @@ def train(
 
     Raises:
         ConfigError: an existing run without ``resume``, or a config hash or dataset fingerprint
-            that differs from the run's.
+            that differs from the run's; an unknown ``device`` or a GPU this machine lacks; a
+            ``runs_dir`` that is a file or read-only; a tracking URI mlflow cannot use.
         TrainingError: a non-finite loss (the step and the loss terms are named).
-        DatasetError: a missing or empty dataset.
+        DatasetError: a missing or empty dataset, or a damaged episode file (named, before any step).
     """
     from ..data.dataset import KeyframeDataset, collate
     from ..data.noise import apply_depth_noise
@@ -116,7 +115,7 @@ def train(
     rank, world = _distributed()
     if tcfg.batch_size % world:
         raise ConfigError(f"train.batch_size={tcfg.batch_size} is not divisible by the {world} processes")
-    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    dev = resolve_device(device)  # ConfigError for an unknown device or a GPU this machine lacks
     if world > 1 and dev.type == "cuda":
         dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     dataset = KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views)
@@ -140,6 +139,7 @@ def train(
         if not resume:
             raise ConfigError(f"{run_dir}: an unfinished run exists at step {state['step']}; pass --resume to continue it")
         start_step = state["step"]
+    check_output_dir(runs_dir, "runs directory")  # before any work that writes
 
     init = None
     if ckpt is None and tcfg.init_from is not None:
@@ -190,12 +190,14 @@ def train(
         if ckpt is None:
             tracker.log_dict(cfg.model_dump(mode="json"), "config.json")
             tracker.log_dict(_plugin_versions(catalog), "plugins.json")
+    # steps re-run after a kill (from the last checkpoint up to the kill) were logged already
+    logged = tracker.last_logged_step("train/total") if ckpt is not None else 0
 
     augment = SE3Augmentation(tcfg.aug_translation, tcfg.aug_yaw_deg, cfg.pipeline.model.workspace_bounds)
     noise = None if tcfg.noise == "none" else tcfg.noise
     rot_bins = policy.head.rot_bins
     use_amp = tcfg.amp and dev.type == "cuda"
-    losses: list[dict[str, float]] = list(state.get("losses", []))
+    losses: list[dict[str, float | int]] = list(state.get("losses", []))
     aug_counts = dict(state.get("augmentation", {"samples": 0, "fallbacks": 0}))
     local_batch = tcfg.batch_size // world
     bar = _progress(progress and rank == 0, start_step, tcfg.steps)
@@ -203,7 +205,7 @@ def train(
     module.train()
     try:
         for step in range(start_step, tcfg.steps):
-            gen = _step_generator(tcfg.seed, step)
+            gen = torch.Generator().manual_seed(step_seed(tcfg.seed, step))
             index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
             obs, tgt = collate([dataset[int(i)] for i in index])
             if noise is not None:
@@ -213,7 +215,7 @@ def train(
             aug_counts["fallbacks"] += int(fell_back.sum())
             target = make_target(xyz, quat, tgt, rot_bins)
             obs, target = obs.to(dev), _target_to(target, dev)
-            torch.manual_seed(tcfg.seed * 1_000_003 + step)
+            torch.manual_seed(step_seed(tcfg.seed, step))
             schedule.step_update(step)
             with torch.autocast(dev.type, enabled=use_amp, dtype=torch.bfloat16):
                 terms = module(obs, target)
@@ -234,7 +236,8 @@ def train(
             record["aug_fallback_fraction"] = aug_counts["fallbacks"] / max(aug_counts["samples"], 1)
             losses.append({"step": step + 1, **record})
             if rank == 0:
-                tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
+                if step + 1 > logged:
+                    tracker.log_metrics({f"train/{k}": v for k, v in record.items()}, step + 1)
                 bar.set_postfix(loss=f"{record['total']:.3f}")
                 bar.update(1)
             if on_step is not None:
@@ -293,8 +296,6 @@ def _init_checkpoint(
 ) -> Path:
     """The checkpoint ``train.init_from`` names; for ``entry:NAME``, NAME's run at the same preset
     and sets (``resolved.init_sets``), trained first if it is missing or unfinished."""
-    from ..policy_io import find_checkpoint
-
     ref = resolved.config.train.init_from
     assert ref is not None
     if not ref.startswith("entry:"):

@@ -243,9 +243,10 @@ class ClipResNetTower(_ImageTower):
 
 
 class ClipEncoder(SemanticEncoder):
-    """CLIP as the semantic slot: an optional image tower and the text tower."""
+    """CLIP as the semantic slot: an optional image tower (``forward(rgb) -> maps`` and ``specs``; CLIP's, or
+    another backbone's such as DINOv2's) and the text tower."""
 
-    def __init__(self, image: _ImageTower | None, text: ClipTextTower) -> None:
+    def __init__(self, image: nn.Module | None, text: ClipTextTower) -> None:
         super().__init__()
         self.image, self.text = image, text
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from spatialactor_core.build import BuildContext
 from spatialactor_core.hookspecs import hookimpl
 from spatialactor_core.interfaces.semantic import SemanticEncoder
-from spatialactor_core.registry import ComponentRegistry
+from spatialactor_core.registry import ComponentRegistrar
 
 from .config import ClipConfig
 
@@ -35,6 +35,6 @@ def tiny() -> ClipConfig:
 
 
 @hookimpl
-def spatialactor_register_components(registry: ComponentRegistry) -> None:
+def spatialactor_register_components(registry: ComponentRegistrar) -> None:
     """Register the ``clip`` semantic encoder."""
     registry.add(ClipConfig, build=build, tiny=tiny)

@@ -12,7 +12,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
 from spatialactor_core.errors import ConfigError
+from spatialactor_core.registry import format_validation_error
+from spatialactor_core.sensors import CAMERA_NAMES
+
+from .config import SceneConfig, TrainConfig
 
 __all__ = ["add_pretrain_command", "run_pretrain"]
 
@@ -35,7 +40,7 @@ def add_pretrain_command(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=3000, help="optimizer steps (default 3000)")
     p.add_argument("--scenes", type=int, default=100, help="scenes per task (default 100)")
     p.add_argument("--arm-poses", type=int, default=2, help="captures per scene: reset pose + random arm poses")
-    p.add_argument("--views", default="front,left_shoulder,right_shoulder,wrist", help="comma-separated cameras")
+    p.add_argument("--views", default=",".join(CAMERA_NAMES), help="comma-separated cameras")
     p.add_argument("--size", type=int, default=128, help="render size in pixels (default 128)")
     p.add_argument("--pose-jitter", type=float, default=0.04, help="camera pose jitter std in metres")
     p.add_argument("--batch-size", type=int, default=8, help="images per step (default 8)")
@@ -68,36 +73,35 @@ def run_pretrain(args: argparse.Namespace) -> int:
         ConfigError: unknown suite or camera, bad sizes, an existing run without ``--resume``, or a
             cache / checkpoint of another configuration.
     """
-    from spatialactor_core.sim.suites import suite_task_ids
+    from spatialactor_core.suites import suite_task_ids
 
     try:
         tasks = suite_task_ids(args.suite)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    from .pretrain import STATE_FILE, TrainConfig, refuse_pickled_state
+    from .pretrain import STATE_FILE, refuse_pickled_state
 
-    cfg = TrainConfig(variant=args.variant, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
+    try:
+        cfg = TrainConfig(variant=args.variant, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
+    except ValidationError as exc:
+        raise ConfigError(f"pretrain-expert: {format_validation_error(exc)}") from None
     out: Path = args.out
     refuse_pickled_state(out)
     if not args.resume and ((out / STATE_FILE).exists() or (out / "expert_card.json").exists()):
         raise ConfigError(f"{out} already holds a pretraining run: pass --resume to continue it, or use another --out")
-    from spatialactor_core.sim.cameras import DEFAULT_CAMERAS
-
     views = tuple(v for v in args.views.split(",") if v)
-    unknown = [v for v in views if v not in DEFAULT_CAMERAS]
+    unknown = [v for v in views if v not in CAMERA_NAMES]
     if unknown or not views:
-        raise ConfigError(f"--views {args.views!r}: unknown cameras {unknown}; known: {sorted(DEFAULT_CAMERAS)}")
-    from .scenes import SceneConfig
-
+        raise ConfigError(f"--views {args.views!r}: unknown cameras {unknown}; known: {sorted(CAMERA_NAMES)}")
     try:
         scene_cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=args.arm_poses, views=views,
                                 size=args.size, pose_jitter=args.pose_jitter)  # fmt: skip
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    except ValidationError as exc:
+        raise ConfigError(f"pretrain-expert: {format_validation_error(exc)}") from None
     return _run(args, tasks, cfg, scene_cfg)
 
 
-def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -> int:
+def _run(args: argparse.Namespace, tasks: list[str], cfg: TrainConfig, scene_cfg: SceneConfig) -> int:
     import numpy as np
     import torch
 
@@ -130,7 +134,7 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -
         "variant": cfg.variant,
         "architecture": "transformers DepthAnythingForDepthEstimation, depth_anything_config('v2', variant), metric head",
         "data": {
-            **scene_cfg.to_json(),
+            **scene_cfg.model_dump(mode="json"),
             "tasks": tasks,
             "scenes_per_task": scene_cfg.scenes,
             "renders": int(len(rgb)),
@@ -144,7 +148,7 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: Any, scene_cfg: Any) -
             "cache": str(cache),
             "render_seconds_this_run": round(render_s, 1),
         },
-        "training": {**{k: v for k, v in vars(cfg).items()}, "loss": "si_log(variance_focus) + grad_weight * "
+        "training": {**cfg.model_dump(), "loss": "si_log(variance_focus) + grad_weight * "
                      "gradient_matching (MiDaS, 4 scales, log residual)", "optimizer": "AdamW, warm-up + cosine"},
         "metrics": {"steps_done": result["step"], "train_seconds": round(result["seconds"], 1),
                     **_summary(result["history"]), "validation": result["val"]},

@@ -1,16 +1,18 @@
-"""Configs of the depth experts (pydantic only; no torch here).
+"""Configs of the depth experts, and of their pre-training (pydantic only; no torch here).
 
 Each kind taps intermediate blocks of its ViT backbone and returns them as feature maps; the depth
 head is never run. Sizes of every variant are plain numbers here; ``model.py`` turns them into
-transformers configs.
+transformers configs. :class:`SceneConfig` says what ``scenes.py`` renders for pre-training, and
+:class:`TrainConfig` how ``pretrain.py`` trains on it.
 """
 
 from __future__ import annotations
 
 from typing import ClassVar, Literal, NamedTuple
 
-from pydantic import Field, PositiveInt, model_validator
-from spatialactor_core.config.base import DepthExpertConfig
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_validator
+from spatialactor_core.config.base import DepthExpertConfig, FrozenModel
+from spatialactor_core.sensors import CAMERA_NAMES
 
 __all__ = [
     "DA_VARIANTS",
@@ -18,6 +20,8 @@ __all__ = [
     "BackboneSize",
     "DepthAnythingV1Config",
     "DepthAnythingV2Config",
+    "SceneConfig",
+    "TrainConfig",
     "ViTExpertConfig",
     "ZoeDepthConfig",
 ]
@@ -126,3 +130,43 @@ class ZoeDepthConfig(ViTExpertConfig):
     sizes: ClassVar[dict[str, BackboneSize]] = ZOE_VARIANTS
     kind: Literal["zoedepth"] = "zoedepth"
     variant: Literal["tiny", "nk"] = Field("nk", description="nk: ZoeDepth-NK (BEiT-L/16 at 384); tiny: tests.")
+
+
+class SceneConfig(FrozenModel):
+    """What is rendered for each task of ``suite`` (``scenes.py``)."""
+
+    suite: str = Field(description="Suite name of spatialactor_core.suites.SUITES, or a task id.")
+    scenes: PositiveInt = Field(description="Scenes per task.")
+    arm_poses: PositiveInt = Field(2, description="Captures per scene: the reset pose plus arm_poses - 1 random arm configurations.")
+    views: tuple[str, ...] = Field(CAMERA_NAMES, min_length=1, description="Camera names of the rig.")
+    size: PositiveInt = Field(128, description="Image side in pixels.")
+    pose_jitter: NonNegativeFloat = Field(0.04, description="Std (metres) of the static cameras' eye/target offsets.")
+    light_jitter: bool = Field(True, description="Scale ambient and directional light by random factors.")
+    arm_noise: NonNegativeFloat = Field(0.35, description="Std (radians) of the random offsets of the 7 arm joints.")
+    heldout: bool = Field(False, description="Evaluation seeds and the evaluation setting (no jitter); benchmarks only.")
+
+
+class TrainConfig(FrozenModel):
+    """Hyper-parameters of depth pre-training (``pretrain.train_expert``; all recorded in the card
+    and the checkpoint)."""
+
+    variant: Literal["tiny", "vits", "vitb", "vitl"] = Field("tiny", description="DINOv2 size (DA_VARIANTS).")
+    steps: PositiveInt = 3000
+    batch_size: PositiveInt = 8
+    lr: PositiveFloat = 5e-4
+    weight_decay: NonNegativeFloat = 0.01
+    warmup: NonNegativeInt = Field(100, description="Linear warm-up steps, then cosine decay.")
+    grad_weight: NonNegativeFloat = Field(0.5, description="Weight of the gradient-matching loss.")
+    variance_focus: float = Field(0.85, ge=0.0, le=1.0, description="lambda of the scale-invariant log loss.")
+    max_depth: PositiveInt = Field(10, description="Metres: the metric head predicts sigmoid * max_depth.")
+    input_size: PositiveInt = Field(126, description="Square crop size fed to the model (a multiple of the patch).")
+    min_crop: float = Field(0.8, ge=0.1, le=1.0, description="Smallest random crop, as a fraction of the side.")
+    seed: int = 0
+    checkpoint_seconds: PositiveFloat = Field(120.0, description="Seconds between training-state saves.")
+
+    @model_validator(mode="after")
+    def _input_fits_patch(self) -> TrainConfig:
+        patch = DA_VARIANTS[self.variant].patch
+        if self.input_size % patch:
+            raise ValueError(f"input_size={self.input_size} is not a multiple of the patch size {patch}")
+        return self

@@ -8,7 +8,7 @@ import argparse
 from spatialactor_core.build import BuildContext
 from spatialactor_core.hookspecs import hookimpl
 from spatialactor_core.interfaces.depth import DepthExpert
-from spatialactor_core.registry import ComponentRegistry
+from spatialactor_core.registry import ComponentRegistrar
 
 from .config import DepthAnythingV1Config, DepthAnythingV2Config, ViTExpertConfig, ZoeDepthConfig
 
@@ -74,7 +74,7 @@ def tiny_zoedepth() -> ZoeDepthConfig:
 
 
 @hookimpl
-def spatialactor_register_components(registry: ComponentRegistry) -> None:
+def spatialactor_register_components(registry: ComponentRegistrar) -> None:
     """Register the three depth experts."""
     registry.add(DepthAnythingV2Config, build=build_depth_anything_v2, tiny=tiny_depth_anything_v2)
     registry.add(DepthAnythingV1Config, build=build_depth_anything_v1, tiny=tiny_depth_anything_v1)

@@ -25,7 +25,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,16 +35,16 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 from spatialactor_core.atomic import atomic_write
 from spatialactor_core.errors import ConfigError, WeightsError
-from spatialactor_core.training.checkpoints import flatten_optimizer, unflatten_optimizer
+from spatialactor_core.seeds import step_seed
+from spatialactor_core.checkpoints import flatten_optimizer, unflatten_optimizer
 from torch import Tensor
 
-from .config import DA_VARIANTS
+from .config import TrainConfig
 from .losses import depth_errors, depth_loss
 
 __all__ = [
     "LEGACY_STATE_FILE",
     "STATE_FILE",
-    "TrainConfig",
     "build_depth_model",
     "evaluate_depth",
     "predict_depth",
@@ -55,36 +54,6 @@ __all__ = [
 
 STATE_FILE = "train/state.safetensors"
 LEGACY_STATE_FILE = "train/state.pt"  # pickled by older versions: refused, never loaded
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Hyper-parameters of :func:`train_expert` (all recorded in the card and the checkpoint)."""
-
-    variant: str = "tiny"
-    steps: int = 3000
-    batch_size: int = 8
-    lr: float = 5e-4
-    weight_decay: float = 0.01
-    warmup: int = 100
-    grad_weight: float = 0.5
-    variance_focus: float = 0.85
-    max_depth: int = 10
-    input_size: int = 126
-    min_crop: float = 0.8
-    seed: int = 0
-    checkpoint_seconds: float = 120.0
-
-    def __post_init__(self) -> None:
-        if self.variant not in DA_VARIANTS:
-            raise ConfigError(f"variant={self.variant!r}; expected one of {sorted(DA_VARIANTS)}")
-        patch = DA_VARIANTS[self.variant].patch
-        if self.input_size % patch:
-            raise ConfigError(f"input_size={self.input_size} is not a multiple of the patch size {patch}")
-        if self.steps < 1 or self.batch_size < 1:
-            raise ConfigError(f"steps={self.steps} and batch_size={self.batch_size} must be >= 1")
-        if not 0.1 <= self.min_crop <= 1.0:
-            raise ConfigError(f"min_crop={self.min_crop} must be in [0.1, 1]")
 
 
 def build_depth_model(variant: str, max_depth: int = 10) -> Any:
@@ -128,7 +97,7 @@ def _batch(
     rgb: Tensor, depth: Tensor, index: Tensor, step: int, cfg: TrainConfig
 ) -> tuple[Tensor, Tensor, Tensor]:
     """The augmented batch of ``step``: depends only on ``(cfg.seed, step)``."""
-    g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+    g = torch.Generator().manual_seed(step_seed(cfg.seed, step))
     pick = index[torch.randint(len(index), (cfg.batch_size,), generator=g)]
     h, w = rgb.shape[1:3]
     xs, ds = [], []
@@ -266,7 +235,8 @@ def train_expert(
         if not resume:
             raise ConfigError(f"{state_path} exists: pass --resume to continue that run, or use another --out")
         model_state, opt_state, state = _load_state(state_path)
-        diff = {k: (v, asdict(cfg).get(k)) for k, v in state["config"].items() if asdict(cfg).get(k) != v}
+        now = cfg.model_dump()
+        diff = {k: (v, now.get(k)) for k, v in state["config"].items() if now.get(k) != v}
         diff.pop("checkpoint_seconds", None)
         if diff:
             shown = ", ".join(f"{k}={a!r} (saved) vs {b!r} (now)" for k, (a, b) in diff.items())
@@ -279,7 +249,7 @@ def train_expert(
     def save_state() -> None:
         _save_state(
             state_path, model, opt, sched,
-            {"config": asdict(cfg), "step": step, "history": history, "seconds": seconds + time.perf_counter() - t_start},
+            {"config": cfg.model_dump(), "step": step, "history": history, "seconds": seconds + time.perf_counter() - t_start},
         )  # fmt: skip
 
     def on_term(signum: int, frame: Any) -> None:

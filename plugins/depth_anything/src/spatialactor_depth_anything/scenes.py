@@ -1,10 +1,10 @@
 """Randomised RGB-D renders of a task suite for depth pretraining, cached once on disk.
 
-**Seeds.** Expert-training scenes use only *training* seeds: scene ``k`` of a task with ``V``
-variations has variation ``v = k mod V``, slot ``i = k // V`` and seed
-``100_000 * v + 1_000 * (i mod 100) + i // 100``, i.e. a seed of the demo generator's own scheme
-(``sim.demos.unit_seeds(0, v, i mod 100, ...)``, attempt ``i // 100``). Every such seed is below
-``sim.evaluate.EVAL_SEED_BASE = 10_000_000``, where evaluation seeds
+**Seeds** (the layout of :mod:`spatialactor_core.seeds`). Expert-training scenes use only
+*training* seeds: scene ``k`` of a task with ``V`` variations has variation ``v = k mod V``, slot
+``i = k // V`` and seed ``100_000 * v + 1_000 * (i mod 100) + i // 100``, a seed of the demo
+generator's own scheme (:func:`~spatialactor_core.seeds.expert_scene_seed`). Every such seed is
+below ``EVAL_SEED_BASE = 10_000_000``, where evaluation seeds
 (``episode_seed(s, e) = 10_000_000 + 100_000 s + e``) start; :func:`training_seeds` raises if one
 were not. Held-out renders for benchmarks use :func:`heldout_seeds` (evaluation seeds).
 
@@ -25,15 +25,16 @@ skips tasks already rendered and refuses a cache of another configuration.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from spatialactor_core.atomic import atomic_write, atomic_write_text
+from spatialactor_core.seeds import episode_seed, expert_scene_seed
+
+from .config import SceneConfig
 
 __all__ = [
-    "SceneConfig",
     "heldout_seeds",
     "load_cache",
     "render_cache",
@@ -41,62 +42,14 @@ __all__ = [
     "training_seeds",
 ]
 
-EVAL_SEED_BASE = 10_000_000  # == spatialactor_core.sim.evaluate.EVAL_SEED_BASE (checked in render_cache)
-_VARIATION_STRIDE, _SLOT_STRIDE = 100_000, 1_000  # == sim.demos.SEED_VARIATION_STRIDE / SEED_SLOT_STRIDE
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    """What is rendered for each task of ``suite``.
-
-    Attributes:
-        suite: suite name of ``sim.suites.SUITES`` or a task id.
-        scenes: scenes per task.
-        arm_poses: captures per scene (the reset pose plus ``arm_poses - 1`` random arm configurations).
-        views: camera names of the rig.
-        size: image side in pixels.
-        pose_jitter: std (metres) of the static cameras' eye/target offsets.
-        light_jitter: scale ambient and directional light by random factors.
-        arm_noise: std (radians) of the random offsets of the 7 arm joints from the rest pose.
-        heldout: evaluation seeds and the evaluation setting (no jitter); for benchmarks only.
-    """
-
-    suite: str
-    scenes: int
-    arm_poses: int = 2
-    views: tuple[str, ...] = ("front", "left_shoulder", "right_shoulder", "wrist")
-    size: int = 128
-    pose_jitter: float = 0.04
-    light_jitter: bool = True
-    arm_noise: float = 0.35
-    heldout: bool = False
-
-    def __post_init__(self) -> None:
-        if self.scenes < 1 or self.arm_poses < 1:
-            raise ValueError(f"scenes={self.scenes} and arm_poses={self.arm_poses} must be >= 1")
-
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["views"] = list(self.views)
-        return d
-
 
 def training_seeds(num_variations: int, scenes: int) -> list[tuple[int, int]]:
     """``(seed, variation)`` of scenes ``0..scenes-1`` (module docstring); all below ``EVAL_SEED_BASE``."""
-    out = []
-    for k in range(scenes):
-        v, i = k % num_variations, k // num_variations
-        seed = _VARIATION_STRIDE * v + _SLOT_STRIDE * (i % 100) + i // 100
-        if not 0 <= seed < EVAL_SEED_BASE or i // 100 >= _SLOT_STRIDE:
-            raise ValueError(f"scene {k}: seed {seed} leaves the training seed range [0, {EVAL_SEED_BASE})")
-        out.append((seed, v))
-    return out
+    return [expert_scene_seed(k, num_variations) for k in range(scenes)]
 
 
 def heldout_seeds(num_variations: int, scenes: int, eval_seed: int = 0) -> list[tuple[int, int]]:
     """``(seed, variation)`` of evaluation episodes ``0..scenes-1`` of evaluation seed ``eval_seed``."""
-    from spatialactor_core.sim.evaluate import episode_seed
-
     return [(episode_seed(eval_seed, e), e % num_variations) for e in range(scenes)]
 
 
@@ -185,16 +138,14 @@ def render_cache(cache_dir: str | Path, cfg: SceneConfig, *, progress: bool = Tr
     Raises:
         ValueError: the suite is unknown, or ``cache_dir`` holds renders of another configuration.
     """
-    from spatialactor_core.sim import evaluate
-    from spatialactor_core.sim.suites import suite_task_ids
+    from spatialactor_core.suites import suite_task_ids
     from tqdm import tqdm
 
-    assert evaluate.EVAL_SEED_BASE == EVAL_SEED_BASE, "evaluation seed base changed; update scenes.py"
     tasks = suite_task_ids(cfg.suite)
     root = Path(cache_dir)
     root.mkdir(parents=True, exist_ok=True)
     mpath = root / "manifest.json"
-    manifest = {"format": 1, "config": cfg.to_json(), "tasks": tasks}
+    manifest = {"format": 1, "config": cfg.model_dump(mode="json"), "tasks": tasks}
     if mpath.exists():
         old = json.loads(mpath.read_text())
         if old.get("config") != manifest["config"]:

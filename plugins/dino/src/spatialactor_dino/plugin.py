@@ -5,7 +5,7 @@ from __future__ import annotations
 from spatialactor_core.build import BuildContext
 from spatialactor_core.hookspecs import hookimpl
 from spatialactor_core.interfaces.semantic import SemanticEncoder
-from spatialactor_core.registry import ComponentRegistry
+from spatialactor_core.registry import ComponentRegistrar
 
 from .config import DinoConfig
 
@@ -47,6 +47,6 @@ def tiny() -> DinoConfig:
 
 
 @hookimpl
-def spatialactor_register_components(registry: ComponentRegistry) -> None:
+def spatialactor_register_components(registry: ComponentRegistrar) -> None:
     """Register the ``dino`` semantic encoder."""
     registry.add(DinoConfig, build=build, tiny=tiny)

@@ -27,6 +27,7 @@ import sapien
 import torch
 
 from ..cameras import CameraRig
+from ...seeds import camera_jitter_seed
 from ...workspace import ROBOT_BASE_IN_WORLD
 from ..perturb import PerturbSpec
 
@@ -117,7 +118,7 @@ class LanguageTaskMixin:
     def variation_id(self) -> int:
         return int(self._task_vars["variation"][0])
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | list[int] | None = None, options: dict | None = None):  # ManiSkill: one seed per sub-scene
         options = {} if options is None else options
         variation = options.get("variation")
         if variation is not None and (
@@ -169,7 +170,7 @@ class LanguageTaskMixin:
 
     def _jitter_cameras(self) -> None:
         # A separate stream, so that jitter does not change the layout of the episode.
-        rng = np.random.RandomState(int(self._episode_seed[0]) + 104729)
+        rng = np.random.RandomState(camera_jitter_seed(int(self._episode_seed[0])))
         raw = []
         for name in self.camera_rig.views:
             if self.camera_rig.specs[name].mount_link is None:

@@ -1,4 +1,7 @@
-"""Named task suites: lists of registered task ids (see :mod:`spatialactor_core.sim.tasks`)."""
+"""Named task suites: lists of task ids, which :mod:`spatialactor_core.sim.tasks` registers.
+
+A suite names the tasks a run trains on (``data.suite``) and is evaluated on (``eval.suite``), so the
+names live below both the datasets and the simulation."""
 
 from __future__ import annotations
 

@@ -1,15 +1,16 @@
-"""Training checkpoints: model and optimizer tensors in safetensors, written atomically.
+"""The training checkpoint format: model and optimizer tensors in safetensors, written atomically.
 
 Layout of a run directory::
 
     checkpoints/step-0000500/{model.safetensors, config.json, optimizer.safetensors, state.json}
     checkpoints/latest          # name of the newest complete checkpoint
 
-A checkpoint directory is written under a temporary name and renamed when complete, and
-``latest`` is replaced atomically afterwards, so a run killed at any point leaves the previous
-checkpoint intact. ``config.json`` and ``state.json`` record the sha256 of the two tensor files,
-checked on load. ``latest`` is a hint: :func:`latest_checkpoint` finds the newest complete
-checkpoint without it, and a complete checkpoint is never overwritten.
+The model part is a policy checkpoint (:mod:`.policy`), so every training checkpoint can be
+evaluated directly. A checkpoint directory is written under a temporary name and renamed when
+complete, and ``latest`` is replaced atomically afterwards, so a run killed at any point leaves
+the previous checkpoint intact. ``config.json`` and ``state.json`` record the sha256 of the two
+tensor files, checked on load. ``latest`` is a hint (:func:`~.find.latest_checkpoint` finds the
+newest complete checkpoint without it), and a complete checkpoint is never overwritten.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import json
 import os
 import re
 import shutil
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +26,21 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from ..checkpoint import CONFIG_FILE, WEIGHTS_FILE, file_sha256, save_policy, verify_sha256
 from ..errors import WeightsError
+from .integrity import file_sha256, verify_sha256
+from .policy import CONFIG_FILE, WEIGHTS_FILE, save_policy
 
 __all__ = [
-    "flatten_optimizer", "latest_checkpoint", "load_training_state", "save_training_state", "unflatten_optimizer",
+    "KEEP", "LATEST_FILE", "OPTIMIZER_FILE", "STATE_FILE", "STEP_DIR", "flatten_optimizer", "has_files", "is_complete",
+    "load_training_state", "save_training_state", "unflatten_optimizer",
 ]  # fmt: skip
 
 KEEP = 2
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "state.json"
-_STEP_DIR = re.compile(r"step-(\d{7,})")
+LATEST_FILE = "latest"
+STEP_DIR = re.compile(r"step-(\d{7,})")
+"""The name of a checkpoint directory: ``step-`` and the step, zero-padded to seven digits."""
 
 
 def flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -88,11 +92,9 @@ def save_training_state(
     """Write checkpoint ``step`` and point ``latest`` at it; keep the newest ``KEEP`` checkpoints
     and those of the steps in ``retain``.
 
-    The model part is a policy checkpoint (:func:`~spatialactor_core.checkpoint.save_policy`), so
-    every training checkpoint can be evaluated directly. An incomplete directory of the same step
-    (a crash, a corrupt file) is replaced; a complete one is never overwritten, not even by the
-    same step: a run that reaches a step it already saved was not resumed from its newest
-    checkpoint, and its state may differ from the saved one.
+    An incomplete directory of the same step (a crash, a corrupt file) is replaced; a complete one
+    is never overwritten, not even by the same step: a run that reaches a step it already saved
+    was not resumed from its newest checkpoint, and its state may differ from the saved one.
 
     Raises:
         WeightsError: a complete checkpoint of ``step`` exists (the directory is named).
@@ -101,7 +103,7 @@ def save_training_state(
     root.mkdir(parents=True, exist_ok=True)
     name = f"step-{step:07d}"
     final, tmp = root / name, root / f".{name}.tmp"
-    if final.exists() and _complete(final):
+    if final.exists() and is_complete(final):
         raise WeightsError(
             f"{final}: a complete checkpoint of step {step} exists; refusing to overwrite it "
             "(resume the run from its newest checkpoint, or use another runs directory)"
@@ -118,9 +120,9 @@ def save_training_state(
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    pointer = root / ".latest.tmp"
+    pointer = root / f".{LATEST_FILE}.tmp"
     pointer.write_text(name)
-    os.replace(pointer, root / "latest")
+    os.replace(pointer, root / LATEST_FILE)
     kept = {f"step-{k:07d}" for k in retain}
     for old in sorted(p for p in root.glob("step-*") if p.is_dir())[:-KEEP]:
         if old.name not in kept:
@@ -128,57 +130,9 @@ def save_training_state(
     return final
 
 
-def _has_files(ckpt: Path) -> bool:
-    return all((ckpt / f).is_file() for f in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE))
-
-
-def _complete(ckpt: Path) -> bool:
-    """All four files are there, the JSON parses and the tensor files match their recorded sha256
-    (checkpoints older than the record: their files exist)."""
-    if not _has_files(ckpt):
-        return False
-    try:
-        for meta_file in (CONFIG_FILE, STATE_FILE):
-            digests = json.loads((ckpt / meta_file).read_text()).get("sha256", {})
-            verify_sha256(ckpt, digests, str(ckpt / meta_file))
-    except (OSError, ValueError, AttributeError, WeightsError):
-        return False
-    return True
-
-
-def _read_pointer(root: Path) -> str | None:
-    """The checkpoint name ``latest`` holds, or None when it is missing or not a checkpoint name."""
-    try:
-        name = (root / "latest").read_text().strip()
-    except (OSError, UnicodeDecodeError):
-        return None
-    return name if _STEP_DIR.fullmatch(name) else None
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint directory of ``run_dir``, or None.
-
-    ``checkpoints/latest`` names it. It is trusted when its directory holds the four files (loading
-    verifies their sha256); a complete checkpoint of a later step (killed before ``latest`` was
-    replaced) wins over it. When ``latest`` is missing, is not a checkpoint name or names an
-    incomplete directory, the newest complete ``step-*`` directory is taken, with a warning.
-    """
-    root = Path(run_dir) / "checkpoints"
-    named = _read_pointer(root)
-    steps = {int(m[1]): p for p in root.glob("step-*") if (m := _STEP_DIR.fullmatch(p.name)) and p.is_dir()}
-    for _, path in sorted(steps.items(), reverse=True):
-        if path.name == named and _has_files(path):
-            return path
-        if _complete(path):
-            said = f"names {named!r}" if named else "is missing or not a checkpoint name"
-            warnings.warn(f"{root / 'latest'} {said}; using {path.name}, the newest complete checkpoint", stacklevel=2)
-            return path
-    return None
-
-
 def load_training_state(ckpt: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(optimizer state dict, state)`` of a checkpoint directory; the model part loads with
-    :func:`~spatialactor_core.checkpoint.load_policy_weights`.
+    :func:`~.policy.load_policy_weights`.
 
     Raises:
         WeightsError: a file is missing or corrupt (the path is named).
@@ -190,3 +144,22 @@ def load_training_state(ckpt: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     except (OSError, SafetensorError, json.JSONDecodeError, ValueError, AttributeError) as exc:
         raise WeightsError(f"{ckpt}: corrupt or incomplete checkpoint: {exc}") from None
     return unflatten_optimizer(opt_tensors, state.pop("optimizer")), state
+
+
+def has_files(ckpt: Path) -> bool:
+    """The four files of a training checkpoint are there."""
+    return all((ckpt / f).is_file() for f in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE))
+
+
+def is_complete(ckpt: Path) -> bool:
+    """All four files are there, the JSON parses and the tensor files match their recorded sha256
+    (checkpoints older than the record: their files exist)."""
+    if not has_files(ckpt):
+        return False
+    try:
+        for meta_file in (CONFIG_FILE, STATE_FILE):
+            digests = json.loads((ckpt / meta_file).read_text()).get("sha256", {})
+            verify_sha256(ckpt, digests, str(ckpt / meta_file))
+    except (OSError, ValueError, AttributeError, WeightsError):
+        return False
+    return True

@@ -1,0 +1,65 @@
+"""The paper's claims (``registry.yaml`` tables' ``claims``) judged against the measured rows."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..config.registry_specs import ClaimSpec
+from ..errors import ConfigError
+from .rows import RowResult
+
+__all__ = ["format_claims", "judge_claim"]
+
+
+def judge_claim(claim: ClaimSpec | dict[str, Any], rows: list[RowResult], reference_cm: float | None = None) -> dict[str, Any]:
+    """A paper claim ``{text, better, than, noise}`` checked against the measured rows.
+
+    Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
+    seeds' combined spread (sqrt(std_a^2 + std_b^2)), is contradicted when it loses by more, and
+    is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
+    errors, when measured, are judged the same way (lower is better) as supporting evidence. When
+    neither row beats ``reference_cm`` (the task-mean predictor's error) both verdicts are
+    untested: models that have not learned to localise say nothing about the paper's claim.
+
+    Raises:
+        ConfigError: the claim names a row the table does not have.
+    """
+    claim = ClaimSpec.model_validate(claim).model_dump()
+    by_name = {r.name: r for r in rows}
+    missing = [n for n in (claim["better"], claim["than"]) if n not in by_name]
+    if missing:
+        raise ConfigError(f"claim {claim['text']!r} names row(s) {', '.join(missing)} that the table does not have")
+    a, b, noise = by_name[claim["better"]], by_name[claim["than"]], claim["noise"]
+
+    def verdict(diff: float, spread: float) -> str:
+        if diff > spread:
+            return "reproduces"
+        if diff < -spread:
+            return "contradicted"
+        return "inconclusive"
+
+    (ma, sa), (mb, sb) = a.success[noise], b.success[noise]
+    out: dict[str, Any] = {**claim, "success": [ma, mb]}
+    out["verdict"] = "untested (both 0 %)" if ma == mb == 0 else verdict(ma - mb, math.hypot(sa, sb))
+    if noise in a.offline and noise in b.offline:
+        (ta, tsa), (tb, tsb) = a.offline[noise]["trans_cm"], b.offline[noise]["trans_cm"]
+        out["trans_cm"] = [ta, tb]
+        if reference_cm is not None and min(ta, tb) >= reference_cm:
+            # neither model localises better than knowing the task: no verdict on either measure
+            out["offline_verdict"] = "untested (both worse than the task-mean reference)"
+            out["verdict"] = "untested (held-out error worse than the task-mean reference)"
+        else:
+            out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
+    return out
+
+
+def format_claims(judged: list[dict[str, Any]]) -> str:
+    """The judged claims as a markdown table."""
+    lines = ["| paper's claim | noise | success (%), ours | verdict | held-out translation error (cm) | verdict |",
+             "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for c in judged:
+        success = " vs ".join(f"{100 * v:.1f}" for v in c["success"])
+        trans = " vs ".join(f"{v:.1f}" for v in c["trans_cm"]) if "trans_cm" in c else "-"
+        lines.append(f"| {c['text']} | {c['noise']} | {success} | {c['verdict']} | {trans} | {c.get('offline_verdict', '-')} |")
+    return "\n".join(lines)

@@ -1,0 +1,57 @@
+"""``spatialactor reproduce``: a paper table at a scale, added through the ``spatialactor_add_commands`` hook."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from ..cli_args import catalog_from_args
+from ..hookspecs import hookimpl
+from .jobs import parse_shard
+from .tables import reproduce_table
+
+__all__ = ["cmd_reproduce", "spatialactor_add_commands"]
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Handler of ``spatialactor reproduce``."""
+    from ..outdirs import check_output_dir
+    from ..tracking import check_tracking_uri
+
+    shard = parse_shard(args.shard)
+    for flag, path in (("--data-root", args.data_root), ("--runs", args.runs), ("--results", args.results)):
+        check_output_dir(path, flag)  # before any demo is generated
+    if args.tracking_uri is not None:
+        check_tracking_uri(args.tracking_uri)
+    if shard[1] > 1 and "OMP_NUM_THREADS" not in os.environ:
+        # N shards side by side each taking every core run about 10x slower per step than one
+        torch_threads = max(1, (os.cpu_count() or 1) // shard[1])
+        import torch
+
+        torch.set_num_threads(torch_threads)
+        print(f"shard {shard[0]}/{shard[1]}: {torch_threads} torch thread(s) (set OMP_NUM_THREADS to choose)")
+    path = reproduce_table(
+        catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
+        results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
+    )  # fmt: skip
+    if path is None:
+        print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
+    else:
+        print(path.read_text())
+    return 0
+
+
+@hookimpl
+def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("reproduce", help="Run every row of a paper table; write benchmarks/results/<table>.{json,md,png}.")
+    p.add_argument("table", help="Table name from registry.yaml's `tables` (e.g. ablation, noise).")
+    p.add_argument("--scale", default="smoke", help="smoke, cpu or paper (registry.yaml's `scales`).")
+    p.add_argument("--data-root", type=Path, default=Path("data"), help="Where demonstration sets are generated.")
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="Runs directory (checkpoints, mlflow.db).")
+    p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="Where the table is written.")
+    p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")
+    p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="Run only jobs I, I+N, ... (seed-major) and write no table; N processes split a table.")
+    p.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,89 @@
+"""A table's report: the markdown of its rows and keyframe errors, its plot, and the machine it ran on."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+from .rows import RowResult
+
+__all__ = ["format_offline", "format_rows", "machine", "plot_rows"]
+
+
+def format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str, tuple[float, ...]] | None = None) -> str:
+    """Success rates per row and noise level (and the paper's numbers) as a markdown table."""
+    head = "| config | hash | toggles off | " + " | ".join(f"success @ {n} noise (%)" for n in noises)
+    head += " | paper (%) |" if paper else " |"
+    lines = [head, "|" + " --- |" * (3 + len(noises) + (1 if paper else 0))]
+    for r in rows:
+        cells = [f"{100 * r.success[n][0]:.1f} ± {100 * r.success[n][1]:.1f}" for n in noises]
+        line = f"| {r.name} | {r.hash} | {', '.join(r.toggles) or '-'} | " + " | ".join(cells) + " |"
+        if paper:
+            line += f" {' / '.join(str(v) for v in paper.get(r.name, [])) or '-'} |"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def format_offline(rows: list[RowResult], noises: tuple[str, ...]) -> str:
+    """Held-out keyframe errors per row and noise level as a markdown table."""
+    head = "| config | noise | translation (cm) | within 5 cm (%) | rotation (deg) | gripper (%) |"
+    lines = [head, "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        for n in noises:
+            if n not in r.offline:
+                continue
+            m = r.offline[n]
+            lines.append(
+                f"| {r.name} | {n} | {m['trans_cm'][0]:.1f} ± {m['trans_cm'][1]:.1f} "
+                f"| {100 * m['within_5cm'][0]:.1f} ± {100 * m['within_5cm'][1]:.1f} "
+                f"| {m['rot_deg'][0]:.1f} ± {m['rot_deg'][1]:.1f} "
+                f"| {100 * m['gripper_acc'][0]:.1f} ± {100 * m['gripper_acc'][1]:.1f} |"
+            )
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    """``<cpu model>, <n> cores``: where a table (or a benchmark) was measured."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+def plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str, reference_cm: float | None = None) -> None:
+    """Success per row and noise level; beside it the held-out translation error when measured,
+    with the task-mean reference as a dashed line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    panels = [("success (%)", lambda r, n: r.success.get(n), 100.0)]
+    if all(r.offline for r in rows):
+        panels.append(("held-out keyframe translation error (cm)", lambda r, n: r.offline.get(n, {}).get("trans_cm"), 1.0))
+    x = np.arange(len(rows))
+    width = 0.8 / len(noises)
+    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * max(4, 1.6 * len(rows)), 3.4), squeeze=False)
+    for ax, (label, value, factor) in zip(axes[0], panels, strict=True):
+        for i, noise in enumerate(noises):
+            vals = [value(r, noise) or (float("nan"), 0.0) for r in rows]
+            ax.bar(x + i * width, [factor * v[0] for v in vals], width, yerr=[factor * v[1] for v in vals],
+                   label=f"{noise} noise")  # fmt: skip
+        ax.set_xticks(x + width * (len(noises) - 1) / 2, [r.name for r in rows], rotation=20, ha="right", fontsize=7)
+        ax.set_ylabel(label, fontsize=8)
+        if factor == 100.0:
+            ax.set_ylim(0, 100)
+        elif reference_cm is not None:
+            ax.axhline(reference_cm, color="k", linestyle="--", linewidth=1, label="task-mean reference")
+        ax.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,120 @@
+"""Running a table's rows: the demonstrations they train on, training (or re-using) each run, and
+evaluating it in simulation and on held-out keyframes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ..catalog import Catalog, Resolved
+from ..errors import ConfigError
+from ..seeds import HELDOUT_SEED0
+from .rows import OFFLINE_METRICS, RowResult
+
+__all__ = ["ensure_demos", "eval_dir", "evaluate_run", "run_ablation", "run_row"]
+
+def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int, *, heldout: bool = False) -> Path:
+    """The demonstration set of ``suite`` under ``data_root``, generated (or completed) if needed;
+    ``heldout`` gives a set from seeds no training demo or evaluation episode uses."""
+    from ..sim.demos import generate_demos
+
+    out = Path(data_root) / f"{suite}-pv{per_variation}{'-heldout' if heldout else ''}"
+    generate_demos(suite, per_variation, out, workers=workers, seed0=HELDOUT_SEED0 if heldout else 0)
+    return out
+
+
+def eval_dir(run_dir: Path, resolved: Resolved, noise: str) -> Path:
+    """``<run_dir>/eval-<noise>-<eval hash>``: the run is keyed by the training settings only, each of
+    its evaluations by the evaluation settings (:attr:`~spatialactor_core.resolve.Resolved.eval_hash`)."""
+    return Path(run_dir) / f"eval-{noise}-{resolved.eval_hash[:8]}"
+
+
+def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir: Path, noise: str) -> dict[str, Any]:
+    """Evaluate a checkpoint on the config's eval protocol at one noise level (resumable)."""
+    from ..policy_io import LearnedPolicy, camera_rig_of
+    from ..sim.evaluate import checkpoint_identity, evaluate
+
+    ecfg = resolved.config.eval
+
+    def factory() -> LearnedPolicy:
+        return LearnedPolicy.load(checkpoint, catalog, device="cpu")
+
+    return evaluate(
+        factory, ecfg.suite, ecfg.episodes, list(ecfg.seeds), noise=None if noise == "none" else noise,
+        out_dir=eval_dir(run_dir, resolved, noise), policy_name=f"checkpoint:{checkpoint.name}", max_keyframes=ecfg.max_keyframes,
+        camera_rig=camera_rig_of(checkpoint), policy_id=checkpoint_identity(checkpoint),
+    )  # fmt: skip
+
+
+def run_row(
+    catalog: Catalog,
+    resolved: Resolved,
+    *,
+    data_dir: Path,
+    runs_dir: Path,
+    noises: tuple[str, ...] | None = None,
+    tracking_uri: str | None = None,
+    offline_data: Path | None = None,
+    device: str | None = None,
+) -> RowResult:
+    """Train (or re-use) one resolved config, then evaluate it at each noise level: success rates
+    in simulation, and with ``offline_data`` also keyframe errors on those held-out demos."""
+    from ..offline import offline_eval_run
+    from ..tracking import Tracker, default_tracking_uri
+    from ..training.trainer import train
+
+    result = train(
+        catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri, device=device
+    )
+    noises = noises or (resolved.config.eval.noise,)
+    success: dict[str, tuple[float, float]] = {}
+    summaries: dict[str, dict[str, Any]] = {}
+    for noise in noises:
+        summaries[noise] = summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
+        success[noise] = (summary["mean"], summary["std"])
+    offline: dict[str, dict[str, tuple[float, float]]] = {}
+    if offline_data is not None:
+        for noise in noises:
+            errors = offline_eval_run(result.checkpoint, result.run_dir, offline_data, noise, catalog)
+            offline[noise] = {k: (float(errors[k]), 0.0) for k in OFFLINE_METRICS}
+    tracker = Tracker(
+        experiment="spatialactor", run_name=result.run_dir.name,
+        tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
+    )  # fmt: skip
+    tracker.log_metrics({f"eval/success_{n}": m for n, (m, _) in success.items()}, result.steps)
+    tracker.log_metrics({f"offline/{k}_{n}": v for n, d in offline.items() for k, (v, _) in d.items()}, result.steps)
+    for noise in noises:
+        table = eval_dir(result.run_dir, resolved, noise) / "results.md"
+        if table.is_file():
+            tracker.log_artifact(table, f"eval-{noise}")
+    return RowResult(
+        resolved.name, resolved.hash, resolved.toggles, success, str(result.run_dir),
+        per_seed={n: dict(summaries[n].get("per_seed", {})) for n in noises},
+        run_dirs=(str(result.run_dir),), episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
+        offline=offline,
+    )  # fmt: skip
+
+
+def run_ablation(catalog: Catalog, base: Resolved, ablated: Resolved, args: argparse.Namespace) -> int:
+    """``spatialactor ablate`` without ``--dry-run``: train and evaluate both, print one table."""
+    from .report import format_rows
+
+    from ..devices import resolve_device
+    from ..outdirs import check_output_dir
+    from ..tracking import check_tracking_uri
+
+    if args.data is None:
+        raise ConfigError("ablate: --data DIR (demonstrations from `spatialactor demos`) is needed to train")
+    resolve_device(args.device)  # all before the first row trains
+    check_output_dir(args.runs, "--runs")
+    if args.tracking_uri is not None:
+        check_tracking_uri(args.tracking_uri)
+    noises = tuple(args.noise) if args.noise else (base.config.eval.noise,)
+    rows = [
+        run_row(catalog, r, data_dir=args.data, runs_dir=args.runs, noises=noises, tracking_uri=args.tracking_uri,
+                device=args.device)  # fmt: skip
+        for r in (base, ablated)
+    ]
+    print(format_rows(rows, noises))
+    return 0

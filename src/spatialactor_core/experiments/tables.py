@@ -1,0 +1,115 @@
+"""``reproduce_table``: every row of a paper table at one scale, then its json, markdown and plot."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from ..atomic import atomic_write_text
+from ..catalog import Catalog, Resolved
+from ..errors import ConfigError
+from .claims import format_claims, judge_claim
+from .jobs import plan_jobs
+from .report import format_offline, format_rows, machine, plot_rows
+from .rows import aggregate_rows
+from .runs import ensure_demos, run_row
+
+__all__ = ["reproduce_table"]
+
+
+def reproduce_table(
+    catalog: Catalog,
+    table: str,
+    scale: str,
+    *,
+    data_root: Path,
+    runs_dir: Path,
+    results_dir: Path,
+    workers: int = 2,
+    tracking_uri: str | None = None,
+    shard: tuple[int, int] = (0, 1),
+) -> Path | None:
+    """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
+
+    With ``shard=(i, n)`` only every n-th job from the i-th is run and no table is written: n
+    processes (or machines sharing ``runs_dir``) split the work, and a final call without a shard
+    re-uses their finished runs and evaluations and writes the table.
+
+    Raises:
+        ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
+    """
+    jobs, spec, scale_spec = plan_jobs(catalog, table, scale)
+    suites = {j.resolved.config.data.suite for j in jobs}
+    if len(suites) != 1:
+        raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
+    demos_needed = max(j.resolved.config.data.demos_per_task for j in jobs)
+    per_variation = scale_spec.demos_per_variation or max(1, math.ceil(demos_needed / 4))
+    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers)
+    offline_data = None
+    if scale_spec.heldout_per_variation:
+        eval_suites = {j.resolved.config.eval.suite for j in jobs}
+        if len(eval_suites) != 1:
+            raise ConfigError(f"table {table!r}: rows evaluate on different suites {sorted(eval_suites)}")
+        offline_data = ensure_demos(eval_suites.pop(), scale_spec.heldout_per_variation, data_root, workers, heldout=True)
+    noises = spec.eval_noise
+    index, count = shard
+    results = [
+        (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
+                      noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,
+                      offline_data=offline_data))
+        for job in jobs[index::count]
+    ]  # fmt: skip
+    if count > 1:
+        return None
+    rows = aggregate_rows(list(spec.rows), results, noises)
+    results_dir.mkdir(parents=True, exist_ok=True)
+    command = f"spatialactor reproduce {table} --scale {scale}"
+    seeds = [j.seed for j in jobs if j.seed is not None]
+    spread = "std over training seeds" if seeds else "std over evaluation seeds"
+    trained = ("each column from runs trained under that column's noise"
+               if spec.train_noise == "matched" else "every column from the same clean-trained runs")  # fmt: skip
+    payload: dict[str, Any] = {
+        "table": table, "paper_table": spec.paper, "scale": scale, "command": command,
+        "machine": machine(), "spread": spread, "training_noise": trained,
+        "scale_settings": scale_spec.model_dump(mode="json", exclude_unset=True),
+        "rows": [asdict(r) for r in rows], "paper_numbers": spec.paper_numbers,
+    }  # fmt: skip
+    shown = f"`{command}`"
+    if scale_spec.script:
+        shown = f"`bash {scale_spec.script}` (its shards, then `{command}`)"
+    md = [f"# {table} ({spec.paper or ''}), scale `{scale}`", "", f"Command: {shown}", "",
+          f"Machine: {machine()}", "", f"Success rates in %, mean ± {spread}; {trained}.", "",
+          format_rows(rows, noises, spec.paper_numbers), ""]  # fmt: skip
+    if offline_data is not None:
+        reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
+        payload["offline_reference"] = reference
+        md += [f"Keyframe errors on the held-out demos `{offline_data.name}` (every keyframe predicted from its "
+               f"recorded observation, `spatialactor_core.offline`), mean ± {spread}: translation error in cm "
+               "(lower is better), share of keyframes within 5 cm, rotation error in degrees, gripper-state accuracy.",
+               "", format_offline(rows, noises), "",
+               f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
+               f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
+    reference_cm = payload.get("offline_reference", {}).get("trans_cm")
+    if spec.claims:
+        judged = [judge_claim(c, rows, reference_cm) for c in spec.claims]
+        payload["claims"] = judged
+        md += ["## The paper's claims at this scale", "",
+               "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
+               "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
+               "both rows 0 %. The translation-error verdict asks the same of the held-out keyframe errors "
+               "(lower is better), and is untested when neither row beats the task-mean reference.", "",
+               format_claims(judged), ""]  # fmt: skip
+    atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
+    atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
+    plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference_cm)
+    return results_dir / f"{table}.md"
+
+
+def _task_mean_reference(resolved: Resolved, data_dir: Path, heldout_dir: Path) -> dict[str, Any]:
+    from ..data.dataset import KeyframeDataset
+    from ..offline import task_mean_errors
+
+    return task_mean_errors(KeyframeDataset.for_data(data_dir, resolved.config.data), KeyframeDataset(heldout_dir))
