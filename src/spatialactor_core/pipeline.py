@@ -183,8 +183,7 @@ class SpatialActorPolicy(nn.Module):
         centre = out.xyz if target_xyz is None else target_xyz
         fine, _ = self.fine.stage(obs, target_xyz, centre)
         views = self.fine.views
-        xyz = torch.maximum(torch.minimum(views.unzoom(fine.xyz, centre), views.hi), views.lo)  # inside the box
-        return dataclasses.replace(fine, xyz=xyz)
+        return dataclasses.replace(fine, xyz=views.unzoom(fine.xyz, centre).clamp(views.lo, views.hi))  # in the box
 
     def loss(self, obs: Observation, target: ActionTarget) -> dict[str, Float[Tensor, ""]]:
         """The head's named losses (``"total"`` included) for a batch (checked as in :meth:`forward`)

@@ -106,17 +106,15 @@ def render_points(
     # every pixel and its id at once.
     key = (uvz[..., 2] * _DEPTH_STEPS).round().long().clamp(0, 2**31 - 1) << 32 | torch.arange(pts.shape[0], device=dev)
     base = (sample[None] * v + torch.arange(v, device=dev)[:, None]) * size * size  # (V, M)
-    if splat == 0:  # every cropped point lies inside the views' cube: no bounds to test
-        idx, keys = (base + py.clamp(0, size - 1) * size + px.clamp(0, size - 1)).flatten(), key.flatten()
-    else:
-        idx_all, key_all = [], []
-        for dy in range(-splat, splat + 1):
-            for dx in range(-splat, splat + 1):
-                qx, qy = px + dx, py + dy
-                ok = (qx >= 0) & (qx < size) & (qy >= 0) & (qy < size)  # (V, M)
-                idx_all.append((base + qy * size + qx)[ok])
-                key_all.append(key[ok])
-        idx, keys = torch.cat(idx_all), torch.cat(key_all)
+    in_front = uvz[..., 2] > 0  # (V, M)
+    idx_all, key_all = [], []
+    for dy in range(-splat, splat + 1):
+        for dx in range(-splat, splat + 1):
+            qx, qy = px + dx, py + dy
+            ok = in_front & (qx >= 0) & (qx < size) & (qy >= 0) & (qy < size)  # (V, M)
+            idx_all.append((base + qy * size + qx)[ok])
+            key_all.append(key[ok])
+    idx, keys = torch.cat(idx_all), torch.cat(key_all)
     empty = torch.iinfo(torch.long).max
     best = torch.full((b * v * size * size,), empty, device=dev, dtype=torch.long).scatter_reduce_(0, idx, keys, "amin")
     hit = best != empty
@@ -167,7 +165,7 @@ class VirtualViews(nn.Module):
         return (self.lo + self.hi) / 2
 
     def zoom_points(self, xyz: Float[Tensor, "B *N 3"], centre: Float[Tensor, "B 3"]) -> Float[Tensor, "B *N 3"]:
-        """World points -> the zoomed frame around ``centre`` (identity for the first stage)."""
+        """World points -> the frame magnified ``zoom`` times about ``centre``, ``centre`` mapped to the box centre."""
         shape = (xyz.shape[0],) + (1,) * (xyz.dim() - 2) + (3,)
         return self.centre + self.zoom * (xyz - centre.view(shape))
 

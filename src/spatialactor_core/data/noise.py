@@ -126,9 +126,7 @@ def apply_noise_to_depth(
     valid = depth > 0  # (B, V, 1, H, W)
     if spec.model == "points":
         xyz = unproject_depth(depth, intrinsics, cam_to_world)  # (B, V, 3, H, W)
-        noisy, _ = add_point_noise(xyz, valid, spec.fraction, spec.sigma, generator)
-        new = world_to_camera_depth(noisy, cam_to_world)  # (B, V, 1, H, W)
-        return torch.where(valid & (new > 0), new, torch.zeros_like(new))
+        return _noisy_cloud(xyz, valid, cam_to_world, spec, generator)[0]
     if spec.model == "holes":
         drop = _choose(valid.reshape(-1), spec.fraction, generator).reshape(valid.shape)
         return torch.where(drop, torch.zeros_like(depth), depth)
@@ -162,8 +160,20 @@ def apply_depth_noise(obs: Observation, spec: NoiseSpec | str, generator: torch.
     spec = NoiseSpec.named(spec) if isinstance(spec, str) else spec
     if spec.model != "points":
         return replace(obs, depth=apply_noise_to_depth(obs.depth, obs.intrinsics, obs.cam_to_world, spec, generator))
-    valid = obs.depth > 0  # (B, V, 1, H, W)
-    noisy, _ = add_point_noise(obs.world_points(), valid, spec.fraction, spec.sigma, generator)
-    depth = world_to_camera_depth(noisy, obs.cam_to_world)  # (B, V, 1, H, W)
+    depth, points = _noisy_cloud(obs.world_points(), obs.depth > 0, obs.cam_to_world, spec, generator)
+    return replace(obs, depth=depth, points=points)
+
+
+def _noisy_cloud(
+    xyz: Float[Tensor, "B V 3 H W"],
+    valid: Bool[Tensor, "B V 1 H W"],
+    cam_to_world: Float[Tensor, "B V 4 4"],
+    spec: NoiseSpec,
+    generator: torch.Generator | None,
+) -> tuple[Float[Tensor, "B V 1 H W"], Float[Tensor, "B V 3 H W"]]:
+    """The paper's protocol on a cloud: per-view depth of the noisy points, and the points (both 0
+    where invalid, including points pushed behind their camera)."""
+    noisy, _ = add_point_noise(xyz, valid, spec.fraction, spec.sigma, generator)
+    depth = world_to_camera_depth(noisy, cam_to_world)  # (B, V, 1, H, W)
     keep = valid & (depth > 0)
-    return replace(obs, depth=torch.where(keep, depth, torch.zeros_like(depth)), points=noisy * keep)
+    return torch.where(keep, depth, torch.zeros_like(depth)), noisy * keep
