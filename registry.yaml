@@ -12,8 +12,12 @@ presets:
     model: {width: 96, heads: 4, view_layers: 2, scene_layers: 2, ffn_mult: 2, neck_width: 48, dropout: 0.0}
     unlisted_kinds: tiny
     kinds:
-      clip: {arch: tiny}
-      dino: {variant: tiny}
+      # The text towers are trained here, not frozen as in RVT-2: RVT-2 freezes CLIP's pre-trained
+      # tower, a frozen randomly initialised one only scrambles the instruction. On the quickstart's
+      # data (600 steps) training it took held-out error from 4.6 to 3.5 cm and success from 5 / 10
+      # to 9 / 10 (benchmarks/results/text_tower.md).
+      clip: {arch: tiny, freeze_text: false}
+      dino: {variant: tiny, freeze_text: false}
       depth_resnet: {variant: tiny}
       entangled: {variant: tiny}
       depth_anything_v2: {variant: tiny}

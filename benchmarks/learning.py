@@ -26,6 +26,10 @@ VARIANTS: dict[str, list[str]] = {
     "translation + yaw": ["train.aug_translation=0.125", "train.aug_yaw_deg=45"],  # the paper's
     "translation only": ["train.aug_translation=0.125", "train.aug_yaw_deg=0"],
     "none": ["train.aug_translation=0", "train.aug_yaw_deg=0"],
+    # the tiny preset trains its randomly initialised text tower; frozen, as RVT-2 freezes CLIP's
+    "translation only, text tower frozen": [
+        "train.aug_translation=0.125", "train.aug_yaw_deg=0", "pipeline.semantic.freeze_text=true"
+    ],
     "virtual views, translation + yaw": [
         "model.virtual_views={stages: 1}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
     ],
