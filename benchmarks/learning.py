@@ -36,6 +36,12 @@ VARIANTS: dict[str, list[str]] = {
     "virtual two-stage, translation + yaw": [
         "model.virtual_views={stages: 2}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
     ],
+    # the proprio's TCP pose moved with the scene (train.aug_moves_tcp), against the variants above
+    "translation only, TCP moved": ["train.aug_translation=0.125", "train.aug_yaw_deg=0", "train.aug_moves_tcp=true"],
+    "virtual two-stage, translation + yaw, TCP moved": [
+        "model.virtual_views={stages: 2}", "train.aug_translation=0.125", "train.aug_yaw_deg=45",
+        "train.aug_moves_tcp=true",
+    ],
 }
 """SE(3) augmentation and view variants. With real cameras a world-frame yaw changes the rotation
 target but not the images, so the image content no longer determines the label; virtual views

@@ -159,6 +159,37 @@ def test_augmented_cloud_and_target_move_together_and_stay_inside(catalog, batch
     assert fallbacks / total <= 0.05
 
 
+def test_augmented_proprio_tcp_keeps_its_pose_to_the_wrist_camera_and_target(batches):
+    """On real demos: with ``tcp`` set, the proprio TCP moves as the scene does, so its pose relative
+    to the wrist camera (mounted on the hand) and its offset to the moved target are unchanged."""
+    from spatialactor_core.rotation import quat_to_matrix
+    from spatialactor_core.sensors import CAMERA_NAMES, PROPRIO_LAYOUT
+    from spatialactor_core.training.augment import SE3Augmentation
+    from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS
+
+    xyz_at, quat_at = PROPRIO_LAYOUT["tcp_xyz"], PROPRIO_LAYOUT["tcp_quat"]
+    aug = SE3Augmentation(0.125, 45.0, DEFAULT_WORKSPACE_BOUNDS, tcp=(xyz_at, quat_at))
+    wrist = CAMERA_NAMES.index("wrist")
+    gen = torch.Generator().manual_seed(0)
+
+    def tcp_pose(proprio):
+        pose = torch.eye(4).repeat(proprio.shape[0], 1, 1)  # (B, 4, 4)
+        pose[:, :3, :3], pose[:, :3, 3] = quat_to_matrix(proprio[:, quat_at]), proprio[:, xyz_at]
+        return pose
+
+    for obs, tgt in batches:
+        moved, xyz, _, fell_back = aug(obs, tgt["xyz"], tgt["quat"], gen)
+        before = torch.linalg.inv(tcp_pose(obs.proprio)) @ obs.cam_to_world[:, wrist]  # (B, 4, 4)
+        after = torch.linalg.inv(tcp_pose(moved.proprio)) @ moved.cam_to_world[:, wrist]
+        assert (before - after).abs().max() < 1e-4
+        assert before[:, :3, 3].norm(dim=-1).max() < 0.2  # the wrist camera is on the hand
+        d0 = (obs.proprio[:, xyz_at] - tgt["xyz"]).norm(dim=-1)
+        d1 = (moved.proprio[:, xyz_at] - xyz).norm(dim=-1)
+        assert (d0 - d1).abs().max() < 1e-4
+        if (~fell_back).any():
+            assert (moved.proprio[~fell_back][:, xyz_at] - obs.proprio[~fell_back][:, xyz_at]).norm(dim=-1).mean() > 1e-3
+
+
 def test_entangled_xyz_normalisation_is_inside_unit_cube_for_points_in_the_box(catalog, batches):
     from spatialactor_core.geometry import unproject_depth
     from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 from torch.testing import assert_close
 
@@ -38,3 +40,26 @@ def test_the_augmentation_moves_a_carried_cloud_with_the_cameras_and_target() ->
     assert_close(moved.points, expected, atol=1e-5, rtol=0)
     assert_close(xyz, torch.einsum("bij,bj->bi", motion[:, :3, :3], target.xyz) + motion[:, :3, 3], atol=1e-5, rtol=0)
     assert not torch.allclose(moved.points, noisy.points)
+
+
+def test_the_augmentation_moves_the_proprio_tcp_pose_only_when_asked() -> None:
+    from spatialactor_core.rotation import quat_to_matrix
+    from spatialactor_core.sensors import PROPRIO_DIM, PROPRIO_LAYOUT
+
+    obs, target = tiny_batch(B=2, V=3, H=24)
+    proprio = torch.randn(2, PROPRIO_DIM)
+    proprio[:, PROPRIO_LAYOUT["tcp_quat"]] = torch.nn.functional.normalize(torch.randn(2, 4), dim=-1)
+    obs = replace(obs, proprio=proprio)
+    quat = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(2, 4)
+    tcp = (PROPRIO_LAYOUT["tcp_xyz"], PROPRIO_LAYOUT["tcp_quat"])
+    kept, *_ = SE3Augmentation(0.1, 30.0, DEFAULT_WORKSPACE_BOUNDS)(obs, target.xyz, quat, torch.Generator().manual_seed(1))
+    assert torch.equal(kept.proprio, proprio)
+    moved, *_ = SE3Augmentation(0.1, 30.0, DEFAULT_WORKSPACE_BOUNDS, tcp=tcp)(obs, target.xyz, quat, torch.Generator().manual_seed(1))
+    motion = moved.cam_to_world[:, 0] @ torch.linalg.inv(obs.cam_to_world[:, 0])  # (B, 4, 4)
+    assert not torch.allclose(motion, torch.eye(4).expand(2, 4, 4), atol=1e-3)
+    xyz_at, quat_at = tcp
+    assert_close(moved.proprio[:, xyz_at], torch.einsum("bij,bj->bi", motion[:, :3, :3], proprio[:, xyz_at]) + motion[:, :3, 3])
+    assert_close(quat_to_matrix(moved.proprio[:, quat_at]), motion[:, :3, :3] @ quat_to_matrix(proprio[:, quat_at]), atol=1e-5, rtol=0)
+    untouched = torch.ones(PROPRIO_DIM, dtype=torch.bool)
+    untouched[xyz_at], untouched[quat_at] = False, False
+    assert torch.equal(moved.proprio[:, untouched], proprio[:, untouched])

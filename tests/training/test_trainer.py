@@ -183,3 +183,10 @@ def test_augmentation_that_falls_back_to_the_identity_says_so(tmp_path, uri):
     db = sqlite3.connect(uri.removeprefix("sqlite:///"))
     tags = dict(db.execute("select key, value from tags where run_uuid = ?", (result.mlflow_run_id,)))
     assert float(tags["augmentation_fallback_fraction"]) > 0.05 and "fell back" in tags["augmentation_warning"]
+
+
+def test_moving_the_tcp_needs_the_suite_proprio_layout(tmp_path, data, uri):
+    cat = toy_catalog(tmp_path)
+    sets = ["train.aug_moves_tcp=true", "model.proprio_dim=5"]
+    with pytest.raises(ConfigError, match=r"train.aug_moves_tcp .* model.proprio_dim is 5"):
+        train(cat, cat.resolve("toy", sets=sets), data_dir=data, runs_dir=tmp_path / "runs", progress=False, tracking_uri=uri)

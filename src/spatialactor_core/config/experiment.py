@@ -37,6 +37,10 @@ class TrainConfig(FrozenModel):
     grad_clip: FiniteFloat = Field(10.0, gt=0.0, description="Global gradient-norm clip.")
     aug_translation: FiniteFloat = Field(0.125, ge=0.0, description="SE(3) aug: max |translation| per axis, m.")
     aug_yaw_deg: FiniteFloat = Field(45.0, ge=0.0, description="SE(3) aug: max |yaw| in degrees.")
+    aug_moves_tcp: bool = Field(
+        False,
+        description="SE(3) aug also moves the proprio's TCP pose with the scene (joint positions stay as recorded).",
+    )
     noise: NoiseLevel = Field("none", description="Training-time point-cloud noise level.")
     seed: int = Field(0, strict=True, description="Seed for init, sampling and augmentation.")
     checkpoint_every: PositiveInt = Field(500, strict=True, description="Steps between checkpoints.")

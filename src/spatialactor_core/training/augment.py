@@ -5,7 +5,10 @@ applied to the world frame: each camera's ``cam_to_world`` is premultiplied by i
 pose is moved with it (and ``Observation.points``, when the observation carries its cloud). Images
 and depth maps are unchanged, so the point cloud each pixel unprojects to moves exactly as the
 target does, and features of frozen image encoders can be
-cached across augmentations. Proprioception (joint positions, gripper) is left as it is.
+cached across augmentations. Proprioception is left as it is, unless ``tcp`` names where the
+proprio vector holds the TCP pose (robot-base xyz and wxyz quaternion): then that pose moves with
+the scene too, as the gripper in the cloud does (joint positions stay as recorded: no motion of the
+world changes them consistently).
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ class SE3Augmentation:
     max_yaw_deg: float
     bounds: tuple[tuple[float, float, float], tuple[float, float, float]]
     tries: int = 10
+    tcp: tuple[slice, slice] | None = None
+    """``(xyz, quat)`` slices of the TCP pose in ``Observation.proprio``; None leaves proprio alone."""
 
     @property
     def enabled(self) -> bool:
@@ -103,4 +108,10 @@ class SE3Augmentation:
         points = obs.points
         if points is not None:  # a cloud carried explicitly (e.g. noisy) moves with the cameras
             points = torch.einsum("bij,bvjhw->bvihw", rot, points) + trans[:, None, :, None, None]
-        return replace(obs, cam_to_world=cams, points=points), new_xyz, new_quat, pending
+        proprio = obs.proprio
+        if self.tcp is not None:
+            proprio = proprio.clone()
+            xyz_at, quat_at = self.tcp
+            proprio[:, xyz_at] = torch.einsum("bij,bj->bi", rot, proprio[:, xyz_at]) + trans
+            proprio[:, quat_at] = matrix_to_quat(rot @ quat_to_matrix(proprio[:, quat_at]))
+        return replace(obs, cam_to_world=cams, points=points, proprio=proprio), new_xyz, new_quat, pending

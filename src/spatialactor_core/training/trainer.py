@@ -26,6 +26,7 @@ from ..devices import resolve_device
 from ..errors import ConfigError, SpatialActorError
 from ..outdirs import check_output_dir
 from ..seeds import step_seed
+from ..sensors import PROPRIO_DIM, PROPRIO_LAYOUT
 from ..workspace import check_targets_inside
 from .augment import SE3Augmentation
 from .targets import make_target
@@ -193,7 +194,13 @@ def train(
     # steps re-run after a kill (from the last checkpoint up to the kill) were logged already
     logged = tracker.last_logged_step("train/total") if ckpt is not None else 0
 
-    augment = SE3Augmentation(tcfg.aug_translation, tcfg.aug_yaw_deg, cfg.pipeline.model.workspace_bounds)
+    if tcfg.aug_moves_tcp and cfg.pipeline.model.proprio_dim != PROPRIO_DIM:
+        raise ConfigError(
+            f"train.aug_moves_tcp needs the suite's proprio layout ({PROPRIO_DIM} values, TCP pose at 9:16); "
+            f"model.proprio_dim is {cfg.pipeline.model.proprio_dim}"
+        )
+    tcp = (PROPRIO_LAYOUT["tcp_xyz"], PROPRIO_LAYOUT["tcp_quat"]) if tcfg.aug_moves_tcp else None
+    augment = SE3Augmentation(tcfg.aug_translation, tcfg.aug_yaw_deg, cfg.pipeline.model.workspace_bounds, tcp=tcp)
     noise = None if tcfg.noise == "none" else tcfg.noise
     rot_bins = policy.head.rot_bins
     use_amp = tcfg.amp and dev.type == "cuda"
