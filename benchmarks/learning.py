@@ -36,6 +36,10 @@ VARIANTS: dict[str, list[str]] = {
     "virtual two-stage, translation + yaw": [
         "model.virtual_views={stages: 2}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
     ],
+    # the second stage's training centre jittered by 3 cm (the default before RVT-2's 5 cm)
+    "virtual two-stage, translation + yaw, jitter 3 cm": [
+        "model.virtual_views={stages: 2, jitter: 0.03}", "train.aug_translation=0.125", "train.aug_yaw_deg=45"
+    ],
     # the proprio's TCP pose moved with the scene (train.aug_moves_tcp), against the variants above
     "translation only, TCP moved": ["train.aug_translation=0.125", "train.aug_yaw_deg=0", "train.aug_moves_tcp=true"],
     "virtual two-stage, translation + yaw, TCP moved": [

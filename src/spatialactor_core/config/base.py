@@ -153,7 +153,9 @@ class VirtualViewsConfig(FrozenModel):
     stages: Literal[1, 2] = Field(1, description="1: one network over the workspace; 2: plus a zoomed second stage.")
     zoom: float = Field(4.0, gt=1.0, description="Magnification of the second stage around the first stage's point.")
     jitter: NonNegativeFloat = Field(
-        0.03, description="Training: the second stage is centred on the target plus uniform noise of this size per axis, metres."
+        0.05,
+        description="Training: the second stage is centred on the target plus uniform noise of this size per axis, "
+        "metres (RVT-2: st_wpt_loc_aug 0.05, doubled, in its [-1, 1] cube of a 1 m scene: 5 cm).",
     )
     splat: int = Field(0, ge=0, le=3, description="Each point also fills this many pixels around its own (z-buffered).")
 
