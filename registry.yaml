@@ -129,8 +129,9 @@ scales:
   # benchmarks/cpu_tables.sh). Trained under each evaluation noise (train_noise: matched), the
   # ablation table is 4 rows x 2 levels and the noise table 2 rows x 3 levels (its heavy runs are
   # the ablation table's), so 12 runs per training seed. Every row gets the same demos, steps and
-  # seeds; evaluation is on the tasks whose keyframes the oracle replays. This budget has not been
-  # run since the workspace box was moved into the robot-base frame (docs/frames.md).
+  # seeds; evaluation is on the tasks whose keyframes the oracle replays. Probed once with the box
+  # in the robot-base frame (benchmarks/results/cpu_probe.md): at 500 steps the full model still
+  # underfits (2.8 cm on its training keyframes, 5.4 cm held out, 2 / 18 episodes).
   cpu:
     preset: tiny-sim-expert
     demos_per_variation: 4
