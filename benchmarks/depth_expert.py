@@ -50,33 +50,70 @@ def _mean(x: torch.Tensor) -> float:
     return float(x.nanmean())
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def heldout_parser(description: str, *, scenes: int, name: str) -> argparse.ArgumentParser:
+    """The options of the held-out expert benchmarks: expert, suite, scenes, render cache, output."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--expert", type=Path, required=True, help="a pretrain-expert output directory")
     ap.add_argument("--suite", default="core")
-    ap.add_argument("--scenes", type=int, default=10, help="held-out scenes per task (evaluation seed 0)")
-    ap.add_argument("--cache", type=Path, default=Path("runs/depth_expert_heldout"), help="held-out render cache")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/depth_expert"), help="writes OUT.md/.json")
-    args = ap.parse_args(argv)
+    ap.add_argument("--scenes", type=int, default=scenes, help="held-out scenes per task (evaluation seed 0)")
+    ap.add_argument("--cache", type=Path, default=Path(f"runs/{name}_heldout"), help="held-out render cache")
+    ap.add_argument("--out", type=Path, default=Path(f"benchmarks/results/{name}"), help="writes OUT.md/.json")
+    return ap
 
-    from spatialactor_core.data.noise import apply_depth_noise
-    from spatialactor_core.interfaces.types import Observation
 
+def load_heldout(args: argparse.Namespace, size: int | None = None, views: tuple[str, ...] | None = None):
+    """Render (or re-use) the held-out scenes at ``size`` px of ``views`` (default: the expert's
+    training renders) and load the expert: ``(card, data, model, rgb, gt)``, ``rgb`` ``(N, H, W, 3)``
+    uint8 and ``gt`` ``(N, H, W)`` metres (0 where invalid)."""
     from spatialactor_depth_anything import load_expert_checkpoint
-    from spatialactor_depth_anything.losses import depth_errors
-    from spatialactor_depth_anything.pretrain import predict_depth
     from spatialactor_depth_anything.scenes import SceneConfig, load_cache, render_cache
 
     card = json.loads((args.expert / "expert_card.json").read_text())
-    train = card["training"]
-    cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=1, size=int(card["data"]["size"]),
-                      views=tuple(card["data"]["views"]), heldout=True)  # fmt: skip
-    t0 = time.perf_counter()
+    size = int(card["data"]["size"]) if size is None else size
+    views = tuple(card["data"]["views"]) if views is None else views
+    cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=1, size=size, views=views, heldout=True)
     render_cache(args.cache / args.suite, cfg)
     data = load_cache(args.cache / args.suite)
     model = load_expert_checkpoint(args.expert, model_type="depth_anything")
     rgb = torch.from_numpy(data["rgb"])  # (N, H, W, 3)
     gt = torch.from_numpy(data["depth_mm"].astype(np.float32) / 1000.0).clamp_min(0.0)  # (N, H, W)
+    return card, data, model, rgb, gt
+
+
+def scene_indices(data: dict) -> list[np.ndarray]:
+    """The render indices of each held-out scene (all its views), scenes in first-seen order."""
+    keys = list(zip(data["task"].tolist(), data["scene"].tolist()))
+    return [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+
+
+def report_header(script: str, args: argparse.Namespace, argv: list[str] | None, card: dict) -> dict:
+    """The command, machine and expert fields both expert benchmarks' reports open with."""
+    return {
+        "command": f"python benchmarks/{script} " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": {"cpu": _cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()},
+        "expert": str(args.expert),
+        "expert_card": {k: card[k] for k in ("variant", "metrics", "command") if k in card},
+        "expert_training_data": {k: card["data"].get(k) for k in ("suite", "renders", "scenes_per_task", "arm_poses",
+                                                                     "views", "size", "pose_jitter", "seeds_rule")},
+    }  # fmt: skip
+
+
+HELDOUT_SEEDS = "evaluation seeds episode_seed(0, e) = 10,000,000 + e, e < scenes; variation e mod V"
+HELDOUT_SETTING = "evaluation camera rig (no jitter), default light, reset arm pose"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = heldout_parser(__doc__.splitlines()[0], scenes=10, name="depth_expert").parse_args(argv)
+
+    from spatialactor_core.data.noise import apply_depth_noise
+    from spatialactor_core.interfaces.types import Observation
+
+    from spatialactor_depth_anything.losses import depth_errors
+    from spatialactor_depth_anything.pretrain import predict_depth
+
+    t0 = time.perf_counter()
+    card, data, model, rgb, gt = load_heldout(args)
+    train, views = card["training"], tuple(card["data"]["views"])
     valid = (gt > 0) & (gt < float(train["max_depth"]))
     t1 = time.perf_counter()
     pred = predict_depth(model, rgb, int(train["input_size"]))  # (N, H, W)
@@ -88,9 +125,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # Sensor noise, one Observation per scene (all its views), seeded per scene.
     noisy = {lvl: torch.zeros_like(gt) for lvl in LEVELS}
-    keys = list(zip(data["task"].tolist(), data["scene"].tolist()))
-    for key in dict.fromkeys(keys):
-        idx = torch.tensor([i for i, k in enumerate(keys) if k == key])
+    for scene in scene_indices(data):
+        idx = torch.from_numpy(scene)
         obs = Observation(
             rgb=rgb[idx].permute(0, 3, 1, 2).float()[None] / 255, depth=gt[idx][None, :, None],
             intrinsics=torch.from_numpy(data["intrinsics"][idx.numpy()])[None],
@@ -140,19 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     task_ids = torch.from_numpy(data["task"])
     view_ids = torch.from_numpy(data["view"])
     per_task = {t: row(task_ids == i) for i, t in enumerate(data["tasks"])}
-    per_view = {v: row(view_ids == i) for i, v in enumerate(cfg.views)}
+    per_view = {v: row(view_ids == i) for i, v in enumerate(views)}
     overall = row(torch.ones(len(rgb), dtype=torch.bool))
-    command = "python benchmarks/depth_expert.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result = {
-        "command": command,
-        "machine": {"cpu": _cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()},
-        "expert": str(args.expert),
-        "expert_card": {k: card[k] for k in ("variant", "metrics", "command") if k in card},
-        "expert_training_data": {k: card["data"].get(k) for k in ("suite", "renders", "scenes_per_task", "arm_poses",
-                                                                     "views", "size", "pose_jitter", "seeds_rule")},
+        **report_header("depth_expert.py", args, argv, card),
         "heldout": {"suite": args.suite, "scenes_per_task": args.scenes, "renders": len(rgb),
-                    "seeds": "evaluation seeds episode_seed(0, e) = 10,000,000 + e, e < scenes; variation e mod V",
-                    "setting": "evaluation camera rig (no jitter), default light, reset arm pose"},
+                    "seeds": HELDOUT_SEEDS, "setting": HELDOUT_SETTING},
         "expert_seconds_per_image": predict_s,
         "seconds": time.perf_counter() - t0,
         "overall": overall, "per_task": per_task, "per_view": per_view,

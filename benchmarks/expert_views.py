@@ -27,7 +27,6 @@ delta, and *empty* is the share of such pixels.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -43,7 +42,7 @@ from spatialactor_core.interfaces.types import Observation
 from spatialactor_core.render import EmptyCloudError, VirtualViews
 
 sys.path.insert(0, str(Path(__file__).parent))
-from depth_expert import _cpu, _mean  # noqa: E402
+from depth_expert import HELDOUT_SEEDS, HELDOUT_SETTING, _mean, heldout_parser, load_heldout, report_header, scene_indices  # noqa: E402
 
 METHODS = ("virtual", "reprojected", "reprojected_cam_med", "reference")
 LABELS = {
@@ -85,35 +84,20 @@ def _render_depth(views: VirtualViews, cameras: Observation, depth: Tensor) -> T
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--expert", type=Path, required=True, help="a pretrain-expert output directory")
-    ap.add_argument("--suite", default="core")
-    ap.add_argument("--scenes", type=int, default=5, help="held-out scenes per task (evaluation seed 0)")
-    ap.add_argument("--cache", type=Path, default=Path("runs/expert_views_heldout"), help="held-out render cache")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/expert_views"), help="writes OUT.md/.json")
-    args = ap.parse_args(argv)
+    args = heldout_parser(__doc__.splitlines()[0], scenes=5, name="expert_views").parse_args(argv)
 
     from spatialactor_core.config.base import ModelConfig, VirtualViewsConfig
     from spatialactor_core.sensors import raw_to_observation
 
-    from spatialactor_depth_anything import load_expert_checkpoint
     from spatialactor_depth_anything.losses import depth_errors
     from spatialactor_depth_anything.pretrain import predict_depth
-    from spatialactor_depth_anything.scenes import SceneConfig, load_cache, render_cache
 
-    card = json.loads((args.expert / "expert_card.json").read_text())
-    train = card["training"]
     model_cfg, views_cfg = ModelConfig(), VirtualViewsConfig()  # the pipeline's defaults
     views = VirtualViews(model_cfg.workspace_bounds, views_cfg, model_cfg.image_size)
-    cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=1, size=model_cfg.image_size,
-                      views=model_cfg.views, heldout=True)  # fmt: skip
     t0 = time.perf_counter()
-    render_cache(args.cache / args.suite, cfg)
-    data = load_cache(args.cache / args.suite)
-    model = load_expert_checkpoint(args.expert, model_type="depth_anything")
+    card, data, model, rgb, gt = load_heldout(args, model_cfg.image_size, model_cfg.views)
+    train = card["training"]
     size = int(train["input_size"])
-    rgb = torch.from_numpy(data["rgb"])  # (N, H, W, 3)
-    gt = torch.from_numpy(data["depth_mm"].astype(np.float32) / 1000.0).clamp_min(0.0)  # (N, H, W)
     t1 = time.perf_counter()
     pred_cam = predict_depth(model, rgb, size)  # (N, H, W)
     cam_s = (time.perf_counter() - t1) / len(rgb)
@@ -121,12 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     pred_cam_med = median_scaled(pred_cam, gt, stats)  # (N, H, W)
 
     # One camera observation per scene (all its views, in rig order), converted as the pipeline does.
-    keys = list(zip(data["task"].tolist(), data["scene"].tolist()))
     virt_rgb, truth, rendered, task_of, view_of = [], [], {m: [] for m in METHODS[1:]}, [], []
     render_s = 0.0
-    for key in dict.fromkeys(keys):
-        idx = np.array([i for i, k in enumerate(keys) if k == key])
-        idx = idx[np.argsort(data["view"][idx])]
+    for scene in scene_indices(data):
+        idx = scene[np.argsort(data["view"][scene])]
         cams = raw_to_observation(data["rgb"][idx][None], data["depth_mm"][idx][None], data["intrinsics"][idx][None],
                                   data["cam_to_world"][idx][None], np.zeros((1, model_cfg.proprio_dim), np.float32),
                                   instruction=[""])  # fmt: skip
@@ -138,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         for method, depth in (("reprojected", pred_cam[idx]), ("reprojected_cam_med", pred_cam_med[idx]),
                               ("reference", cams.depth[0, :, 0])):  # fmt: skip
             rendered[method].append(_render_depth(views, cams, depth[None, :, None]))
-        task_of += [key[0]] * len(views_cfg.views)
+        task_of += [data["task"][idx[0]].item()] * len(views_cfg.views)
         view_of += list(range(len(views_cfg.views)))
     virt_rgb_t, truth_t = torch.cat(virt_rgb), torch.cat(truth)  # (M, S, S, 3), (M, S, S)
     t3 = time.perf_counter()
@@ -182,18 +164,11 @@ def main(argv: list[str] | None = None) -> int:
     per_task = {t: row(task_ids == i) for i, t in enumerate(data["tasks"])}
     per_view = {v: row(view_ids == i) for i, v in enumerate(views_cfg.views)}
     overall = row(torch.ones(len(truth_t), dtype=torch.bool))
-    command = "python benchmarks/expert_views.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result = {
-        "command": command,
-        "machine": {"cpu": _cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()},
-        "expert": str(args.expert),
-        "expert_card": {k: card[k] for k in ("variant", "metrics", "command") if k in card},
-        "expert_training_data": {k: card["data"].get(k) for k in ("suite", "renders", "scenes_per_task", "arm_poses",
-                                                                     "views", "size", "pose_jitter", "seeds_rule")},
+        **report_header("expert_views.py", args, argv, card),
         "heldout": {"suite": args.suite, "scenes_per_task": args.scenes, "camera_renders": len(rgb),
                     "cameras": list(model_cfg.views), "camera_size": model_cfg.image_size,
-                    "seeds": "evaluation seeds episode_seed(0, e) = 10,000,000 + e, e < scenes; variation e mod V",
-                    "setting": "evaluation camera rig (no jitter), default light, reset arm pose"},
+                    "seeds": HELDOUT_SEEDS, "setting": HELDOUT_SETTING},
         "virtual_views": {"views": list(views_cfg.views), "image_size": model_cfg.image_size, "splat": views_cfg.splat,
                           "workspace_bounds": model_cfg.workspace_bounds, "side_m": views.side,
                           "images": len(truth_t)},
