@@ -10,7 +10,7 @@ from torch.testing import assert_close
 
 from spatialactor_builtins.config import RawOnlyFusionConfig, SGMGateConfig
 from spatialactor_core.checkpoints import CONFIG_FILE, WEIGHTS_FILE, load_policy, load_policy_weights, save_policy
-from spatialactor_core.config.base import config_hash
+from spatialactor_core.config.base import VirtualViewsConfig, config_hash, json_hash
 from spatialactor_core.errors import WeightsError
 from spatialactor_core.pipeline import build_policy
 from spatialactor_core.testing import tiny_batch, tiny_pipeline_config, tiny_registry
@@ -96,3 +96,39 @@ def test_the_evaluation_policy_and_its_camera_rig_load_through_the_checkpoint_fo
     learned = LearnedPolicy.load(tmp_path / "ckpt", Catalog.discover(autoload=False, plugins=[("testing", TESTING_PLUGIN)]),
                                  device="cpu")  # fmt: skip
     assert_close(learned.act(obs).xyz, policy.predict(obs).xyz)
+
+
+def _as_older_checkpoint(directory, drop: tuple[str, str]) -> None:
+    """Rewrite ``directory``'s config as a version without the field ``drop`` (section, name) saved it."""
+    meta = json.loads((directory / CONFIG_FILE).read_text())
+    del meta["pipeline"][drop[0]][drop[1]]
+    meta["config_hash"] = json_hash(meta["pipeline"])  # what that version recorded
+    (directory / CONFIG_FILE).write_text(json.dumps(meta))
+
+
+def test_a_checkpoint_older_than_a_config_field_loads_with_its_default(tmp_path) -> None:
+    from spatialactor_core.checkpoints import load_config
+
+    policy, obs = _trained_policy()
+    save_policy(policy, tmp_path)
+    assert policy.config.model.virtual_views is None
+    _as_older_checkpoint(tmp_path, ("model", "virtual_views"))
+    loaded = load_policy(tmp_path, REGISTRY).eval()
+    assert loaded.config == policy.config
+    with torch.no_grad():
+        assert_close(loaded(obs).xyz, policy(obs).xyz, rtol=0, atol=0)
+    load_policy_weights(build_policy(tiny_pipeline_config(), REGISTRY), tmp_path)  # e.g. a fine-tuning init
+
+    # a policy that sets the field the checkpoint predates to another value is another architecture
+    cfg = tiny_pipeline_config()
+    views = VirtualViewsConfig(stages=1)
+    virtual = cfg.model_copy(update={"model": cfg.model.model_copy(update={"virtual_views": views})})
+    with pytest.raises(WeightsError, match=r"model\.virtual_views: absent \(checkpoint, older than the field\)"):
+        load_policy_weights(build_policy(virtual, REGISTRY), tmp_path)
+
+    # a value edited by hand is still caught: the recorded hash covers the stored config
+    meta = json.loads((tmp_path / CONFIG_FILE).read_text())
+    meta["pipeline"]["model"]["dropout"] = 0.5
+    (tmp_path / CONFIG_FILE).write_text(json.dumps(meta))
+    with pytest.raises(WeightsError, match=f"{CONFIG_FILE}: config hash .* does not match the recorded"):
+        load_config(tmp_path, REGISTRY)

@@ -4,22 +4,29 @@ provided each slot's kind), each written atomically (temporary file, then ``os.r
 
 Loading verifies the sha256 (checkpoints written before it was recorded load unchecked) and
 returns a validated config (:func:`load_config`, :func:`read_model_config`) before anything is built.
+
+A checkpoint saved before a config field existed loads with that field at its default: the recorded
+hash is checked against the config as stored (so a hand edit is still caught), and a field the file
+lacks is the only difference the validated config may show. A field added to a config must
+therefore default to the behaviour from before it existed.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
+from pydantic_core import to_jsonable_python
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from ..atomic import atomic_write
-from ..config.base import SLOTS, ModelConfig, PipelineConfig, WeightsRef, config_hash
+from ..config.base import SLOTS, ModelConfig, PipelineConfig, WeightsRef, config_hash, json_hash
 from ..errors import RegistryError, WeightsError
 from ..pipeline import SpatialActorPolicy, build_policy
 from ..plugins import distribution_of_module
@@ -37,6 +44,8 @@ __all__ = [
     "read_model_config",
     "save_policy",
 ]
+
+_log = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
@@ -112,17 +121,21 @@ def load_config(directory: str | Path, registry: ComponentRegistry) -> PipelineC
     """
     raw, saved_hash = read_checkpoint_config(directory)
     where = Path(directory) / CONFIG_FILE
+    if json_hash(raw) != saved_hash:
+        raise WeightsError(
+            f"{where}: config hash {json_hash(raw)} does not match the recorded {saved_hash} (edited by hand?)"
+        )
     try:
         cfg = PipelineConfig.model_validate(raw, context={"registry": registry})
     except RegistryError as exc:
         missing = _missing_kinds(Path(directory), raw, registry)
         hint = f"; {missing}: install it (or stop blocking its plugin)" if missing else ""
         raise RegistryError(f"{where}: {exc}{hint}") from None
-    if config_hash(cfg) != saved_hash:
-        raise WeightsError(
-            f"{where}: config hash {config_hash(cfg)} does not match the recorded {saved_hash} (edited by "
-            "hand, or a plugin changed its defaults)"
-        )
+    changed, added = _upgrade_diff(raw, cfg)
+    if changed:
+        raise WeightsError(f"{where}: the stored config does not validate to itself: {_shown(changed)}")
+    if added:
+        _log.info("%s predates the config fields %s; they take their defaults", where, ", ".join(added))
     return cfg
 
 
@@ -159,12 +172,11 @@ def load_policy_weights(policy: SpatialActorPolicy, directory: str | Path, *, ch
     if check_config:
         saved, saved_hash = read_checkpoint_config(directory)
         current_hash = config_hash(policy.config)
-        if saved_hash != current_hash:
-            diff = _config_diff(saved, policy.config.model_dump(mode="json"))
-            shown = "; ".join(diff[:5]) + (f"; ... {len(diff) - 5} more" if len(diff) > 5 else "")
+        diff = _upgrade_diff(saved, policy.config)[0] if saved_hash != current_hash else []
+        if diff:
             raise WeightsError(
                 f"{directory}: checkpoint is of another architecture (config hash {saved_hash}, "
-                f"policy {current_hash}): {shown or 'configs differ'}"
+                f"policy {current_hash}): {_shown(diff)}"
             )
     path = directory / WEIGHTS_FILE
     verify_sha256(directory, recorded_sha256(directory / CONFIG_FILE), str(directory / CONFIG_FILE))
@@ -204,13 +216,36 @@ def _missing_kinds(directory: Path, raw: dict[str, Any], registry: ComponentRegi
     return "; ".join(parts)
 
 
-def _config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:
-    """Dotted paths whose values differ between two config dicts."""
-    out = []
-    for key in sorted(set(saved) | set(current)):
-        a, b = saved.get(key), current.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_diff(a, b, f"{prefix}{key}.")
-        elif a != b:
-            out.append(f"{prefix}{key}: {a!r} (checkpoint) != {b!r} (policy)")
-    return out
+def _upgrade_diff(saved: Any, cfg: BaseModel, prefix: str = "") -> tuple[list[str], list[str]]:
+    """How ``cfg`` differs from a stored config dict, as (differences, fields the dict lacks).
+
+    A field the dict lacks (a checkpoint older than the field) differs only where ``cfg`` holds a
+    value other than the field's default.
+    """
+    if not isinstance(saved, dict):
+        return [f"{prefix.rstrip('.') or 'config'}: {saved!r} (checkpoint) != {_json(cfg)!r} (policy)"], []
+    changed, added = [], []
+    fields = type(cfg).model_fields
+    for name, field in fields.items():
+        value, path = getattr(cfg, name), f"{prefix}{name}"
+        if name not in saved:
+            added.append(path)
+            if _json(value) != _json(field.get_default(call_default_factory=True)):
+                changed.append(f"{path}: absent (checkpoint, older than the field) != {_json(value)!r} (policy)")
+        elif isinstance(value, BaseModel) and isinstance(saved[name], dict):
+            sub_changed, sub_added = _upgrade_diff(saved[name], value, f"{path}.")
+            changed, added = changed + sub_changed, added + sub_added
+        elif saved[name] != _json(value):
+            changed.append(f"{path}: {saved[name]!r} (checkpoint) != {_json(value)!r} (policy)")
+    removed = [name for name in saved if name not in fields]
+    changed += [f"{prefix}{name}: {saved[name]!r} (checkpoint) != absent (policy)" for name in removed]
+    return changed, added
+
+
+def _json(value: Any) -> Any:
+    """A config value in the JSON form :func:`save_policy` stores."""
+    return value.model_dump(mode="json") if isinstance(value, BaseModel) else to_jsonable_python(value)
+
+
+def _shown(diff: list[str]) -> str:
+    return "; ".join(diff[:5]) + (f"; ... {len(diff) - 5} more" if len(diff) > 5 else "")

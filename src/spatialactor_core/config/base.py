@@ -44,6 +44,7 @@ __all__ = [
     "VirtualViewsConfig",
     "WeightsRef",
     "config_hash",
+    "json_hash",
 ]
 
 Slot = Literal["semantic", "geometry", "depth_expert", "fusion", "posenc", "head"]
@@ -251,5 +252,10 @@ class PipelineConfig(FrozenModel):
 def config_hash(cfg: BaseModel, *, exclude: set[str] | None = None) -> str:
     """A stable 12-hex-digit hash of a config's JSON form (key order and float repr fixed), without
     the top-level fields in ``exclude``."""
-    blob = json.dumps(cfg.model_dump(mode="json", exclude=exclude), sort_keys=True, separators=(",", ":"))
+    return json_hash(cfg.model_dump(mode="json", exclude=exclude))
+
+
+def json_hash(data: Any) -> str:
+    """:func:`config_hash` of a config already in its JSON form (a dict read back from a file)."""
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
