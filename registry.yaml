@@ -125,21 +125,22 @@ scales:
     demos_per_variation: 1
     set: [data.suite=smoke, data.demos_per_task=2, train.steps=10, train.warmup_steps=2, train.checkpoint_every=5,
           eval.suite=smoke, eval.episodes=2, "eval.seeds=[0]"]
-  # cpu: the ablation and noise tables on 2 CPU cores (split over two processes by
-  # benchmarks/cpu_tables.sh). Trained under each evaluation noise (train_noise: matched), the
-  # ablation table is 4 rows x 2 levels and the noise table 2 rows x 3 levels (its heavy runs are
-  # the ablation table's), so 12 runs per training seed. Every row gets the same demos, steps and
-  # seeds; evaluation is on the tasks whose keyframes the oracle replays. Probed once with the box
-  # in the robot-base frame (benchmarks/results/cpu_probe.md): at 500 steps the full model still
-  # underfits (2.8 cm on its training keyframes, 5.4 cm held out, 2 / 18 episodes).
+  # cpu: the ablation, noise and views tables on 2 CPU cores (split over two single-threaded
+  # processes by benchmarks/cpu_tables.sh). Trained under each evaluation noise (train_noise:
+  # matched), the ablation table is 4 rows x 2 levels and the noise table 2 rows x 3 levels (its
+  # heavy runs are the ablation table's): 12 runs per training seed; the views table adds 8. Every
+  # row trains on the tasks it is evaluated on (those whose keyframes the oracle replays), with the
+  # same demos, steps and seeds. Budget from two probes of the full model
+  # (benchmarks/results/cpu_probe.md): 16 demos per task and 500 steps underfit (5.4 cm held out,
+  # 11 %); 32 demos per task reached 43 % at 1000 of 3000 steps. A run is ~65 min at 1.3 s per step.
   cpu:
     preset: tiny-sim-expert
     demos_per_variation: 4
     seeds: [0, 1, 2]
     heldout_per_variation: 1  # held-out demos of the eval suite for the keyframe errors
-    script: benchmarks/cpu_tables.sh  # runs this scale's ablation and noise tables on 2 cores
-    set: [data.suite=core, data.demos_per_task=16, train.steps=500, train.checkpoint_every=100,
-          eval.suite=replayable, eval.episodes=3, eval.max_keyframes=10]
+    script: benchmarks/cpu_tables.sh  # runs this scale's tables on 2 cores
+    set: [data.suite=replayable, data.demos_per_task=32, train.steps=3000, train.checkpoint_every=250,
+          eval.suite=replayable, eval.episodes=5, eval.max_keyframes=10]
   paper:
     preset: paper
     demos_per_variation: 25

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The cpu-scale ablation and noise tables (benchmarks/results/{ablation,noise}.{json,md,png}), end
-# to end on a 2-core machine: the offline depth expert, the demos, then the table jobs split over
-# two single-threaded processes, then `spatialactor reproduce TABLE --scale cpu`, which re-uses the
-# finished runs and evaluations and writes the tables. Every step resumes: re-run after a kill.
+# The cpu-scale tables (benchmarks/results/{ablation,noise,views}.{json,md,png}), end to end on a
+# 2-core machine: the offline depth expert, the demos, then each table's jobs split over two
+# single-threaded processes, then `spatialactor reproduce TABLE --scale cpu`, which re-uses the
+# finished runs and evaluations and writes the table. Every step resumes: re-run after a kill (a
+# run loses at most the steps since its last checkpoint, train.checkpoint_every).
 #
-#   bash benchmarks/cpu_tables.sh            # DATA=data RUNS=runs WEIGHTS=weights by default
+#   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=weights by default
+#   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,6 +15,7 @@ DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
 WEIGHTS=${WEIGHTS:-weights}
 LOGS=${LOGS:-$RUNS/logs}
+TABLES=${TABLES:-ablation noise views}
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
@@ -25,10 +28,10 @@ if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
 fi
 # training demos, and the held-out demos of the keyframe errors (generated here, before the shards
 # start, so that two processes never write one demo set)
-$SA demos --suite core --per-variation 4 --out "$DATA/core-pv4" --workers 2
+$SA demos --suite replayable --per-variation 4 --out "$DATA/replayable-pv4" --workers 2
 $SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2
 
-for table in ablation noise; do
+for table in $TABLES; do
   pids=()
   for shard in 0 1; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --shard "$shard/2" \
@@ -37,6 +40,6 @@ for table in ablation noise; do
   done
   for pid in "${pids[@]}"; do wait "$pid"; done
 done
-for table in ablation noise; do
+for table in $TABLES; do
   $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS"
 done
