@@ -213,14 +213,17 @@ configs:
     description: SpatialActor on three orthographic virtual views (top, front, side) of the cameras' point cloud.
     paper: {table: "views (RVT-2's renderer)", row: "virtual views, one stage"}
     base: spatialactor
+    # The depth expert reads the camera RGB it was trained on, its features carried into the views:
+    # its depth there is better than on the virtual RGB (0.38 against 0.62 abs-rel,
+    # benchmarks/results/expert_views.md).
     override:
-      model: {virtual_views: {stages: 1}}
+      model: {virtual_views: {stages: 1, expert_input: cameras}}
   spatialactor-virtual-2stage:
     description: SpatialActor on virtual views with RVT-2's second stage, zoomed x4 around the first stage's point.
     paper: {table: "views (RVT-2's renderer)", row: "virtual views, two stages (the paper's setting)"}
     base: spatialactor
     override:
-      model: {virtual_views: {stages: 2}}
+      model: {virtual_views: {stages: 2, expert_input: cameras}}
   rvt2-baseline-virtual:
     paper: {table: "views (RVT-2's renderer)", row: "RVT-2 baseline, virtual views, one stage"}
     base: rvt2-baseline

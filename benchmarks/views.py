@@ -22,6 +22,7 @@ VARIANTS: dict[str, list[str]] = {
     "cameras": [],
     "virtual views, one stage": ["model.virtual_views={stages: 1}"],
     "virtual views, two stages": ["model.virtual_views={stages: 2}"],
+    "virtual views, two stages, expert on the cameras": ["model.virtual_views={stages: 2, expert_input: cameras}"],
 }
 
 

@@ -107,8 +107,35 @@ class SpatialActorPolicy(nn.Module):
         """Parameters that take gradients (the frozen depth expert's do not)."""
         return (p for p in self.parameters() if p.requires_grad)
 
-    def encode(self, obs: Observation) -> Float[Tensor, "B V D h w"]:
-        """Refined tokens of every view, on the ``image_size // token_stride`` grid."""
+    def expert_features(self, rgb: Float[Tensor, "N 3 H W"]) -> dict[str, Float[Tensor, "N Ce he we"]] | None:
+        """The depth expert's features of images (without autograd when it is frozen); None without one."""
+        if self.depth_expert is None:
+            return None
+        with torch.no_grad() if self.depth_expert.frozen else contextlib.nullcontext():
+            return self.depth_expert(rgb)
+
+    def carried_expert(
+        self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None
+    ) -> dict[str, Float[Tensor, "N Ce he we"]] | None:
+        """With ``virtual_views.expert_input: cameras``: the expert's features of the camera images
+        ``obs``, carried into this stage's virtual views (``N = B * views``); otherwise None."""
+        vv = self.config.model.virtual_views
+        if self.views is None or vv is None or vv.expert_input != "cameras" or self.depth_expert is None:
+            return None
+        features = self.expert_features(rearrange(obs.rgb, "b v c h w -> (b v) c h w"))
+        size = self.config.model.image_size
+        out = {}
+        for name, f in (features or {}).items():
+            grid = max(1, size // self.depth_expert.feature_specs[name].stride)
+            cams = rearrange(f, "(b v) c h w -> b v c h w", b=obs.batch_size)
+            out[name] = rearrange(self.views.splat_features(obs, cams, grid, centre), "b v c h w -> (b v) c h w")
+        return out
+
+    def encode(
+        self, obs: Observation, expert: dict[str, Float[Tensor, "N Ce he we"]] | None = None
+    ) -> Float[Tensor, "B V D h w"]:
+        """Refined tokens of every view, on the ``image_size // token_stride`` grid; ``expert``: the
+        depth expert's features of the views when they come from elsewhere (:meth:`carried_expert`)."""
         b, v = obs.batch_size, obs.num_views
         rgb = rearrange(obs.rgb, "b v c h w -> (b v) c h w")  # (B*V, 3, H, W)
         depth = rearrange(obs.depth, "b v c h w -> (b v) c h w")  # (B*V, 1, H, W)
@@ -116,11 +143,8 @@ class SpatialActorPolicy(nn.Module):
 
         semantic = self.semantic(rgb)
         geometry = self.geometry(depth, xyz, rgb)
-        expert = None
-        if self.depth_expert is not None:
-            frozen = self.depth_expert.frozen
-            with torch.no_grad() if frozen else contextlib.nullcontext():
-                expert = self.depth_expert(rgb)
+        if expert is None:
+            expert = self.expert_features(rgb)
         fused = self.fusion(geometry, expert)
         grid = self.neck(semantic, fused)  # (B*V, D, h, w)
         h, w = grid.shape[-2:]
@@ -170,7 +194,7 @@ class SpatialActorPolicy(nn.Module):
         seen = self.observe(obs, centre)
         if centre is not None and target_xyz is not None:
             target_xyz = self.views.zoom_points(target_xyz, centre)
-        return self.head(self.encode(seen), seen, target_xyz), seen
+        return self.head(self.encode(seen, self.carried_expert(obs, centre)), seen, target_xyz), seen
 
     def forward(self, obs: Observation, target_xyz: Float[Tensor, "B 3"] | None = None) -> HeadOutput:
         """Raw head predictions for ``obs`` (checked by :meth:`check_observation` first), of the last

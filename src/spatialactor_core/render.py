@@ -18,6 +18,11 @@ The second stage (:meth:`VirtualViews.forward` with ``centre``) maps the cloud b
 ``p -> c + zoom (p - centre)`` (``c`` the box centre) before rendering the same views, so a
 zoomed stage works in the same frame conventions as the first; :meth:`VirtualViews.unzoom` maps a
 point back. Rotations are unchanged by the similarity.
+
+Feature maps of the camera images travel the same way (:meth:`VirtualViews.splat_features`): the
+z-buffer at a cell resolution names, for every virtual pixel, the camera pixel whose point won it,
+and each virtual cell takes the mean of those pixels' features. This is how the depth expert can
+read the camera RGB it was trained on while the policy sees virtual views.
 """
 
 from __future__ import annotations
@@ -25,15 +30,16 @@ from __future__ import annotations
 from dataclasses import replace
 
 import torch
+import torch.nn.functional as F
 from einops import rearrange
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Int64
 from torch import Tensor, nn
 
 from .config.base import VirtualViewsConfig
 from .errors import SpatialActorError
 from .interfaces.types import Observation
 
-__all__ = ["VIEW_AXES", "EmptyCloudError", "VirtualViews", "ortho_cameras", "render_points"]
+__all__ = ["VIEW_AXES", "EmptyCloudError", "VirtualViews", "ortho_cameras", "render_points", "zbuffer"]
 
 # Camera axes in the robot-base frame (OpenCV: x right, y down, z forward = viewing direction).
 VIEW_AXES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]] = {
@@ -70,31 +76,29 @@ def ortho_cameras(
     return k.expand(len(views), 3, 3).clone(), torch.stack(mats)
 
 
-def render_points(
+def zbuffer(
     points: Float[Tensor, "B N 3"],
-    colours: Float[Tensor, "B N 3"],
     valid: Bool[Tensor, "B N"],
     intrinsics: Float[Tensor, "V 3 3"],
     cam_to_world: Float[Tensor, "V 4 4"],
     size: int,
     splat: int = 0,
-) -> tuple[Float[Tensor, "B V 3 S S"], Float[Tensor, "B V 1 S S"], Float[Tensor, "B V 3 S S"]]:
-    """Z-buffered splatting of points into orthographic views.
+) -> tuple[Int64[Tensor, "B V S S"], Float[Tensor, "B V 1 S S"]]:
+    """Which point every pixel of the orthographic views keeps: the nearest of those that land on it.
 
     Each valid point lands on the pixel that contains its projection (and, with ``splat = k``, the
-    ``(2k + 1)^2`` pixels around it); a pixel keeps its nearest point. Empty pixels get depth 0,
-    RGB 0 and point 0.
+    ``(2k + 1)^2`` pixels around it).
 
     Returns:
-        ``(rgb, depth, xyz)`` per view: the winning point's colour, its depth along the view, and
-        the point itself.
+        ``(source, depth)`` per view: the winning point's index into ``points.flatten(0, 1)`` (-1
+        for an empty pixel) and its depth along the view (0 for an empty pixel).
     """
     b = points.shape[0]
     v = cam_to_world.shape[0]
     dev, dt = points.device, points.dtype
     flat = valid.flatten().nonzero().squeeze(1)  # (M,): only valid points are projected
     sample = flat // points.shape[1]
-    pts, cols = points.reshape(-1, 3).index_select(0, flat), colours.reshape(-1, 3).index_select(0, flat)  # (M, 3)
+    pts = points.reshape(-1, 3).index_select(0, flat)  # (M, 3)
     k, pose = intrinsics.to(points), cam_to_world.to(points)
     # (u, v, z) = A p + c per view, A = diag(fx, fy, 1) R^T and c = (cx, cy, 0) - A o: one matmul.
     rot_t = pose[:, :3, :3].transpose(1, 2)  # (V, 3, 3)
@@ -118,19 +122,43 @@ def render_points(
     empty = torch.iinfo(torch.long).max
     best = torch.full((b * v * size * size,), empty, device=dev, dtype=torch.long).scatter_reduce_(0, idx, keys, "amin")
     hit = best != empty
-    src = (best & 0xFFFFFFFF).masked_fill_(~hit, 0)
-    zero = torch.zeros((), device=dev, dtype=dt)
-    if pts.shape[0] == 0:  # nothing to gather from
-        pts, cols = torch.zeros(1, 3, device=dev, dtype=dt), torch.zeros(1, 3, device=dev, dtype=dt)
-    rgb = torch.where(hit[:, None], cols.index_select(0, src), zero)
-    xyz = torch.where(hit[:, None], pts.index_select(0, src), zero)
-    depth = torch.where(hit, (best >> 32).to(dt) / _DEPTH_STEPS, zero)
+    if flat.numel() == 0:  # nothing to index
+        flat = torch.zeros(1, device=dev, dtype=torch.long)
+    source = torch.where(hit, flat.index_select(0, (best & 0xFFFFFFFF).masked_fill_(~hit, 0)), -1)
+    depth = torch.where(hit, (best >> 32).to(dt) / _DEPTH_STEPS, torch.zeros((), device=dev, dtype=dt))
     shape = dict(b=b, v=v, h=size, w=size)
-    return (
-        rearrange(rgb, "(b v h w) c -> b v c h w", **shape),
-        rearrange(depth, "(b v h w) -> b v 1 h w", **shape),
-        rearrange(xyz, "(b v h w) c -> b v c h w", **shape),
-    )
+    return rearrange(source, "(b v h w) -> b v h w", **shape), rearrange(depth, "(b v h w) -> b v 1 h w", **shape)
+
+
+def render_points(
+    points: Float[Tensor, "B N 3"],
+    colours: Float[Tensor, "B N 3"],
+    valid: Bool[Tensor, "B N"],
+    intrinsics: Float[Tensor, "V 3 3"],
+    cam_to_world: Float[Tensor, "V 4 4"],
+    size: int,
+    splat: int = 0,
+) -> tuple[Float[Tensor, "B V 3 S S"], Float[Tensor, "B V 1 S S"], Float[Tensor, "B V 3 S S"]]:
+    """Z-buffered splatting of points into orthographic views (:func:`zbuffer`). Empty pixels get
+    depth 0, RGB 0 and point 0.
+
+    Returns:
+        ``(rgb, depth, xyz)`` per view: the winning point's colour, its depth along the view, and
+        the point itself.
+    """
+    source, depth = zbuffer(points, valid, intrinsics, cam_to_world, size, splat)
+    hit = (source >= 0)[:, :, None]  # (B, V, 1, S, S)
+    idx = rearrange(source.clamp_min(0), "b v h w -> (b v h w)")
+
+    def gather(values: Float[Tensor, "B N 3"]) -> Float[Tensor, "B V 3 S S"]:
+        out = rearrange(values.reshape(-1, 3).index_select(0, idx), "(b v h w) c -> b v c h w", b=source.shape[0],
+                        v=source.shape[1], h=size)  # fmt: skip
+        return torch.where(hit, out, torch.zeros((), device=out.device, dtype=out.dtype))
+
+    if points.shape[1] == 0:  # nothing to gather from
+        zeros = torch.zeros(*source.shape[:2], 3, size, size, device=points.device, dtype=points.dtype)
+        return zeros, depth, zeros.clone()
+    return gather(colours), depth, gather(points)
 
 
 class VirtualViews(nn.Module):
@@ -173,16 +201,17 @@ class VirtualViews(nn.Module):
         """Inverse of :meth:`zoom_points`."""
         return centre + (xyz - self.centre) / self.zoom
 
-    def forward(self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None) -> Observation:
-        """Render ``obs``'s cloud; with ``centre``, zoomed ``self.zoom`` times around it.
+    def cloud(
+        self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None
+    ) -> tuple[Float[Tensor, "B N 3"], Bool[Tensor, "B N"]]:
+        """The points every camera pixel unprojects to (``N = V H W``, zoomed about ``centre`` when
+        given) and which of them are rendered: valid depth, inside the box (and the zoomed cube).
 
         Raises:
             EmptyCloudError: a sample has no valid point inside the workspace box (a zoomed view
                 may be empty: it is rendered black).
         """
-        b = obs.batch_size
         xyz = rearrange(obs.world_points(), "b v c h w -> b (v h w) c")  # (B, N, 3)
-        rgb = rearrange(obs.rgb, "b v c h w -> b (v h w) c")  # (B, N, 3)
         valid = rearrange(obs.depth > 0, "b v 1 h w -> b (v h w)")  # (B, N)
         valid = valid & ((xyz >= self.lo) & (xyz <= self.hi)).all(dim=-1)
         if centre is not None:
@@ -196,6 +225,17 @@ class VirtualViews(nn.Module):
                 f"point inside the workspace box {self.lo.tolist()} .. {self.hi.tolist()}; check the depth maps "
                 "and cameras"
             )
+        return xyz, valid
+
+    def forward(self, obs: Observation, centre: Float[Tensor, "B 3"] | None = None) -> Observation:
+        """Render ``obs``'s cloud; with ``centre``, zoomed ``self.zoom`` times around it.
+
+        Raises:
+            EmptyCloudError: as :meth:`cloud`.
+        """
+        b = obs.batch_size
+        xyz, valid = self.cloud(obs, centre)
+        rgb = rearrange(obs.rgb, "b v c h w -> b (v h w) c")  # (B, N, 3)
         out_rgb, depth, points = render_points(
             xyz, rgb, valid, self.intrinsics, self.cam_to_world, self.size, self.cfg.splat
         )
@@ -209,3 +249,39 @@ class VirtualViews(nn.Module):
             cam_to_world=self.cam_to_world.expand(b, v, 4, 4),
             orthographic=torch.ones(b, v, dtype=torch.bool, device=out_rgb.device),
         )
+
+    def splat_features(
+        self,
+        obs: Observation,
+        features: Float[Tensor, "B Vc C h w"],
+        grid: int,
+        centre: Float[Tensor, "B 3"] | None = None,
+        supersample: int = 4,
+    ) -> Float[Tensor, "B V C G G"]:
+        """Feature maps of ``obs``'s camera images carried into the views, on a ``grid`` x ``grid``
+        map per view.
+
+        The z-buffer is taken at ``grid * supersample`` pixels; each of those pixels takes the
+        feature of the cell of the camera map that holds its winning camera pixel, and each grid
+        cell the mean over its ``supersample^2`` pixels that a point won (0 where none did).
+
+        Raises:
+            EmptyCloudError: as :meth:`cloud`.
+        """
+        b, vc, c, h, w = features.shape
+        img_h, img_w = obs.image_size
+        size = grid * supersample
+        xyz, valid = self.cloud(obs, centre)
+        k, pose = ortho_cameras(self.cfg.views, self.centre.cpu(), self.side, size)
+        source, _ = zbuffer(xyz, valid, k, pose, size)  # (B, V, s, s), into the B * Vc * H * W pixels
+        hit = source >= 0
+        pixel = source.clamp_min(0)
+        image, yx = pixel // (img_h * img_w), pixel % (img_h * img_w)  # image = b * Vc + camera
+        cell = (image * h + (yx // img_w) * h // img_h) * w + (yx % img_w) * w // img_w  # (B, V, s, s)
+        table = rearrange(features, "b v c h w -> (b v h w) c")
+        picked = table.index_select(0, cell.flatten()) * rearrange(hit, "b v y x -> (b v y x) 1").to(table.dtype)
+        picked = rearrange(picked, "(n y x) c -> n c y x", y=size, x=size)  # (B*V, C, s, s)
+        count = F.avg_pool2d(rearrange(hit, "b v y x -> (b v) 1 y x").to(table.dtype), supersample)
+        total = F.avg_pool2d(picked, supersample)  # (B*V, C, G, G)
+        mean = torch.where(count > 0, total / count.clamp_min(1e-12), total.new_zeros(()))
+        return rearrange(mean, "(b v) c y x -> b v c y x", b=b)

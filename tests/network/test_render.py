@@ -120,3 +120,43 @@ def test_splatting_fills_the_neighbours_and_keeps_the_nearest() -> None:
     point = torch.tensor([[[0.55, 0.05, 0.55]]])
     _, depth, _ = render_points(point, torch.ones(1, 1, 3), torch.ones(1, 1, dtype=torch.bool), k, pose, 10, splat=1)
     assert ((depth[0, :, 0] > 0).sum(dim=(-1, -2)) == 9).all()
+
+
+def test_camera_features_travel_with_their_pixels_into_the_views() -> None:
+    """A feature map that holds each camera pixel's own world point, carried into the views, is the
+    cell-wise mean of the rendered points; a cell the cloud leaves empty is 0."""
+    obs, _ = tiny_batch(B=2, V=3, H=24)
+    views = VirtualViews(DEFAULT_WORKSPACE_BOUNDS, VirtualViewsConfig(), 32)
+    features = obs.world_points()  # (B, Vc, 3, H, W): full resolution, a feature per pixel
+    grid, supersample = 8, 4
+    carried = views.splat_features(obs, features, grid, supersample=supersample)  # (B, V, 3, 8, 8)
+    assert carried.shape == (2, 3, 3, grid, grid)
+    k, pose = ortho_cameras(views.cfg.views, views.centre, views.side, grid * supersample)
+    xyz, valid = views.cloud(obs)
+    _, depth, points = render_points(xyz, xyz, valid, k, pose, grid * supersample)
+    hit = (depth > 0).float().flatten(0, 1)  # (B*V, 1, 32, 32)
+    total = torch.nn.functional.avg_pool2d(points.flatten(0, 1) * hit, supersample)
+    count = torch.nn.functional.avg_pool2d(hit, supersample)
+    expected = torch.where(count > 0, total / count.clamp_min(1e-12), torch.zeros(()))
+    assert_close(carried.flatten(0, 1), expected)
+    assert (count == 0).any() and (count > 0).mean(dtype=torch.float) > 0.1
+
+    # coarser camera maps (stride 4): each pixel reads its own cell, so a map constant per camera
+    # image gives that constant wherever the image's points win
+    marks = torch.arange(6, dtype=torch.float).view(2, 3, 1, 1, 1).expand(2, 3, 1, 6, 6)
+    by_camera = views.splat_features(obs, marks, grid, supersample=1)  # (B, V, 1, 8, 8)
+    owner = views.splat_features(obs, marks.repeat_interleave(4, -1).repeat_interleave(4, -2), grid, supersample=1)
+    assert_close(by_camera, owner)
+    assert set(by_camera[0].unique().tolist()) <= {0.0, 1.0, 2.0}  # sample 0 reads its own cameras only
+    assert set(by_camera[1].unique().tolist()) <= {0.0, 3.0, 4.0, 5.0}
+
+
+def test_zoomed_features_come_from_the_zoomed_cube_only() -> None:
+    obs, _ = tiny_batch(B=1, V=3, H=24)
+    views = VirtualViews(DEFAULT_WORKSPACE_BOUNDS, VirtualViewsConfig(), 32, zoom=4.0)
+    centre = obs.world_points()[0, 0, :, 12, 12][None]  # a point the first camera sees
+    carried = views.splat_features(obs, obs.world_points(), 8, centre)  # means of the winners' world points
+    cells = carried.norm(dim=2) > 0  # (B, V, 8, 8)
+    assert cells.any() and not cells.all()
+    inside = ((carried - centre.view(1, 1, 3, 1, 1)).abs() <= views.side / 2 / views.zoom + 1e-6).all(dim=2)
+    assert inside[cells].all()  # each is a mean of points within the zoomed cube around the centre

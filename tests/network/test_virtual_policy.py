@@ -81,3 +81,27 @@ def test_the_entangled_baseline_runs_on_virtual_views() -> None:
     policy = build_policy(cfg, REGISTRY)
     obs, target = tiny_batch(B=2, V=3, H=32)
     assert torch.isfinite(policy.loss(obs, target)["total"])
+
+
+@pytest.mark.parametrize("stages", [1, 2])
+def test_the_expert_can_read_the_cameras_and_its_features_follow_into_the_views(stages: int) -> None:
+    torch.manual_seed(0)
+    views = VirtualViewsConfig(stages=stages, expert_input="cameras")
+    policy = build_policy(tiny_pipeline_config(model=tiny_model_config(virtual_views=views)), REGISTRY)
+    obs, target = tiny_batch(B=2, V=3, H=24)
+    seen: list[tuple[int, ...]] = []
+    experts = [policy.depth_expert] + ([policy.fine.depth_expert] if stages == 2 else [])
+    for expert in experts:
+        expert.register_forward_pre_hook(lambda _m, args: seen.append(tuple(args[0].shape)))
+    losses = policy.loss(obs, target)
+    assert torch.isfinite(losses["total"])
+    assert seen == [(2 * 3, 3, 24, 24)] * stages  # every stage's expert read the 24 px camera images
+    losses["total"].backward()
+    assert all(p.grad is not None for p in policy.trainable_parameters())
+    carried = policy.carried_expert(obs)
+    name = next(iter(carried))
+    assert carried[name].shape[-1] == policy.config.model.image_size // policy.depth_expert.feature_specs[name].stride
+    on_virtual = policy.expert_features(policy.observe(obs).rgb.flatten(0, 1))
+    assert not torch.allclose(carried[name], on_virtual[name])  # not what the expert makes of the virtual RGB
+    action = policy.predict(obs)
+    assert torch.isfinite(action.xyz).all()

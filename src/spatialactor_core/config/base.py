@@ -159,6 +159,11 @@ class VirtualViewsConfig(FrozenModel):
         "metres (RVT-2: st_wpt_loc_aug 0.05, doubled, in its [-1, 1] cube of a 1 m scene: 5 cm).",
     )
     splat: int = Field(0, ge=0, le=3, description="Each point also fills this many pixels around its own (z-buffered).")
+    expert_input: Literal["virtual", "cameras"] = Field(
+        "virtual",
+        description="What the depth expert reads: the virtual views' RGB, or the cameras' RGB with its feature maps "
+        "carried into the views by the renderer (benchmarks/results/expert_views.md).",
+    )
 
 
 class ModelConfig(FrozenModel):
