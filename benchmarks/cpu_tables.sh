@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # The cpu-scale tables (benchmarks/results/{ablation,noise,views}.{json,md,png}), end to end on a
-# 2-core machine: the offline depth expert, the demos, then each table's jobs split over two
-# single-threaded processes, then `spatialactor reproduce TABLE --scale cpu`, which re-uses the
-# finished runs and evaluations and writes the table. Every step resumes: re-run after a kill (a
-# run loses at most the steps since its last checkpoint, train.checkpoint_every).
+# 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
+# table's runs of that seed split over two single-threaded processes and every table written from
+# the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
+# finished runs and evaluations; "interim" until the last seed). Every step resumes: re-run after a
+# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~65 min
+# per run, a seed of all three tables is about 20 runs: ~11 hours on two cores.
 #
 #   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
+#   SEEDS="0" bash benchmarks/cpu_tables.sh         # the first seed of every table (interim tables)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,6 +19,7 @@ RUNS=${RUNS:-runs}
 WEIGHTS=${WEIGHTS:-weights}
 LOGS=${LOGS:-$RUNS/logs}
 TABLES=${TABLES:-ablation noise views}
+SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
@@ -31,15 +35,20 @@ fi
 $SA demos --suite replayable --per-variation 4 --out "$DATA/replayable-pv4" --workers 2
 $SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2
 
-for table in $TABLES; do
-  pids=()
-  for shard in 0 1; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --shard "$shard/2" \
-      >"$LOGS/$table-shard$shard.log" 2>&1 &
-    pids+=($!)
+# seed by seed: every table's seed-0 runs first, then its table (marked interim), then seed 1, ...
+done_seeds=()
+for seed in $SEEDS; do
+  for table in $TABLES; do
+    pids=()
+    for shard in 0 1; do
+      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "$seed" --shard "$shard/2" \
+        >"$LOGS/$table-seed$seed-shard$shard.log" 2>&1 &
+      pids+=($!)
+    done
+    for pid in "${pids[@]}"; do wait "$pid"; done
   done
-  for pid in "${pids[@]}"; do wait "$pid"; done
-done
-for table in $TABLES; do
-  $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS"
+  done_seeds+=("$seed")
+  for table in $TABLES; do
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "${done_seeds[@]}"
+  done
 done

@@ -83,6 +83,20 @@ def test_seeded_scale_plans_one_run_per_row_and_seed_seed_major(table_catalog):
     assert len({j.resolved.hash for j in jobs}) == len(jobs)  # every seed is its own run directory
 
 
+def test_a_subset_of_the_seeds_plans_only_those_in_the_same_order(table_catalog):
+    full, _, _ = plan_jobs(table_catalog, "t", "seeded")
+    jobs, _, _ = plan_jobs(table_catalog, "t", "seeded", seeds=[5, 3])
+    assert [(j.row, j.seed) for j in jobs] == [("base-row", 3), ("no-sgm", 3), ("base-row", 5), ("no-sgm", 5)]
+    assert [j.resolved.hash for j in jobs] == [j.resolved.hash for j in full if j.seed in (3, 5)]  # the same runs
+    # seed 3 alone is the head of the full plan, so its shards are the full plan's first jobs
+    first, _, _ = plan_jobs(table_catalog, "t", "seeded", seeds=[3])
+    assert [j.resolved.hash for j in first[0::2]] == [j.resolved.hash for j in full[0::2][: len(first[0::2])]]
+    with pytest.raises(ConfigError, match=r"--seeds 9: scale 'seeded' trains with seeds \[3, 4, 5\]"):
+        plan_jobs(table_catalog, "t", "seeded", seeds=[3, 9])
+    with pytest.raises(ConfigError, match=r"--seeds 0: scale 'unseeded' trains with seeds \[\]"):
+        plan_jobs(table_catalog, "t", "unseeded", seeds=[0])
+
+
 def test_preset_base_applies_first_and_only_to_the_slots_of_its_kind(table_catalog):
     jobs, _, _ = plan_jobs(table_catalog, "t", "seeded")
     full, ablated = jobs[0].resolved.config.pipeline, jobs[1].resolved.config.pipeline
@@ -192,6 +206,9 @@ def test_claims_are_judged_against_the_seed_spread(a, b, verdict):
     judged = judge_claim(claim, [_row("a", a, (10.0, 1.0)), _row("b", b, (20.0, 1.0))])
     assert judged["verdict"] == verdict
     assert judged["offline_verdict"] == "reproduces" and judged["trans_cm"] == [10.0, 20.0]
+    one = judge_claim(claim, [_row("a", a, (10.0, 0.0)), _row("b", b, (20.0, 0.0))], training_seeds=1)
+    assert one["verdict"] == one["offline_verdict"] == "untested (one training seed)"  # no spread to judge by
+    assert one["success"] == [a[0], b[0]]  # the numbers stay
 
 
 def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp_path):

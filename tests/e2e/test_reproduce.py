@@ -51,3 +51,10 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     assert (tmp_path / "results" / "e2e.png").stat().st_size > 0
     for r in runs:
         assert json.loads((r / "offline-heavy.json").read_text())["keyframes"] >= 8
+
+    # an interim table from seed 0 alone: the same run, and it says so
+    interim = [a if a != str(tmp_path / "results") else str(tmp_path / "interim") for a in common]
+    assert main([*interim, "--seeds", "0"]) == 0
+    table = json.loads((tmp_path / "interim" / "e2e.json").read_text())
+    assert table["training_seeds"] == [0] and table["rows"][0]["run_dirs"] == [row["run_dirs"][0]]
+    assert "**Interim**: training seeds [0] of the scale's [0, 1]" in (tmp_path / "interim" / "e2e.md").read_text()

@@ -12,7 +12,12 @@ from .rows import RowResult
 __all__ = ["format_claims", "judge_claim"]
 
 
-def judge_claim(claim: ClaimSpec | dict[str, Any], rows: list[RowResult], reference_cm: float | None = None) -> dict[str, Any]:
+def judge_claim(
+    claim: ClaimSpec | dict[str, Any],
+    rows: list[RowResult],
+    reference_cm: float | None = None,
+    training_seeds: int | None = None,
+) -> dict[str, Any]:
     """A paper claim ``{text, better, than, noise}`` checked against the measured rows.
 
     Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
@@ -20,7 +25,8 @@ def judge_claim(claim: ClaimSpec | dict[str, Any], rows: list[RowResult], refere
     is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
     errors, when measured, are judged the same way (lower is better) as supporting evidence. When
     neither row beats ``reference_cm`` (the task-mean predictor's error) both verdicts are
-    untested: models that have not learned to localise say nothing about the paper's claim.
+    untested: models that have not learned to localise say nothing about the paper's claim. So
+    are both when the rows come from ``training_seeds == 1``: one seed has no spread to judge by.
 
     Raises:
         ConfigError: the claim names a row the table does not have.
@@ -51,6 +57,10 @@ def judge_claim(claim: ClaimSpec | dict[str, Any], rows: list[RowResult], refere
             out["verdict"] = "untested (held-out error worse than the task-mean reference)"
         else:
             out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
+    if training_seeds == 1:
+        out["verdict"] = "untested (one training seed)"
+        if "offline_verdict" in out:
+            out["offline_verdict"] = "untested (one training seed)"
     return out
 
 

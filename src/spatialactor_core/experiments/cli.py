@@ -34,6 +34,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
+        seeds=args.seeds,
     )  # fmt: skip
     if path is None:
         print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
@@ -54,4 +55,6 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")
     p.add_argument("--shard", default=None, metavar="I/N",
                    help="Run only jobs I, I+N, ... (seed-major) and write no table; N processes split a table.")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="Only these of the scale's training seeds (an interim table; one seed judges no claim).")
     p.set_defaults(func=cmd_reproduce)

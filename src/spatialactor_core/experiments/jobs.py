@@ -3,6 +3,7 @@ evaluation noise, and the shards that split them."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from ..catalog import Catalog, Resolved
@@ -36,8 +37,12 @@ def parse_shard(text: str | None) -> tuple[int, int]:
     return index, count
 
 
-def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], TableSpec, ScaleSpec]:
-    """Every (row, seed) job of ``table`` at ``scale``, seed-major (all rows of seed 0 come first).
+def plan_jobs(
+    catalog: Catalog, table: str, scale: str, seeds: Sequence[int] | None = None
+) -> tuple[list[Job], TableSpec, ScaleSpec]:
+    """Every (row, seed) job of ``table`` at ``scale``, seed-major (all rows of seed 0 come first);
+    with ``seeds``, only those of the scale's training seeds (an interim table, or a campaign that
+    finishes one seed of every table before the next).
 
     A scale with ``seeds: [s, ...]`` trains every row once per seed (``train.seed=s``) and
     evaluates that run on evaluation seed ``s``; the table reports mean and std over seeds. A
@@ -51,7 +56,8 @@ def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], Tabl
     Otherwise one clean-trained run per row is evaluated at every level.
 
     Raises:
-        ConfigError: an unknown table or scale (the known ones are listed).
+        ConfigError: an unknown table or scale (the known ones are listed), or ``seeds`` that are
+            not training seeds of the scale.
     """
     rf = catalog.registry_file
     spec = rf.tables.get(table)
@@ -61,10 +67,17 @@ def plan_jobs(catalog: Catalog, table: str, scale: str) -> tuple[list[Job], Tabl
     if scale_spec is None:
         raise ConfigError(f"unknown scale {scale!r}; scales: {', '.join(sorted(rf.scales))}")
     sets = [*scale_spec.set, *spec.set]  # the table's after the scale's
-    seeds: list[int | None] = list(scale_spec.seeds or [None])
+    planned: list[int | None] = list(scale_spec.seeds or [None])
+    if seeds is not None:
+        unknown = sorted(set(seeds) - set(scale_spec.seeds or []))
+        if unknown:
+            raise ConfigError(
+                f"--seeds {' '.join(map(str, unknown))}: scale {scale!r} trains with seeds {list(scale_spec.seeds or [])}"
+            )
+        planned = [s for s in planned if s in set(seeds)]
     levels: list[str | None] = list(spec.eval_noise) if spec.train_noise == "matched" else [None]
     jobs = []
-    for seed in seeds:
+    for seed in planned:
         seed_sets = [] if seed is None else [f"train.seed={seed}", f"eval.seeds=[{seed}]"]
         for name in spec.rows:
             for level in levels:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -31,17 +32,20 @@ def reproduce_table(
     workers: int = 2,
     tracking_uri: str | None = None,
     shard: tuple[int, int] = (0, 1),
+    seeds: Sequence[int] | None = None,
 ) -> Path | None:
     """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
 
     With ``shard=(i, n)`` only every n-th job from the i-th is run and no table is written: n
     processes (or machines sharing ``runs_dir``) split the work, and a final call without a shard
-    re-uses their finished runs and evaluations and writes the table.
+    re-uses their finished runs and evaluations and writes the table. With ``seeds`` (a subset of
+    the scale's training seeds) only those are run, and a table written from a single seed says so
+    and judges no claim: one seed has no spread to judge by.
 
     Raises:
         ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
     """
-    jobs, spec, scale_spec = plan_jobs(catalog, table, scale)
+    jobs, spec, scale_spec = plan_jobs(catalog, table, scale, seeds)
     suites = {j.resolved.config.data.suite for j in jobs}
     if len(suites) != 1:
         raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
@@ -66,9 +70,10 @@ def reproduce_table(
         return None
     rows = aggregate_rows(list(spec.rows), results, noises)
     results_dir.mkdir(parents=True, exist_ok=True)
-    command = f"spatialactor reproduce {table} --scale {scale}"
-    seeds = [j.seed for j in jobs if j.seed is not None]
-    spread = "std over training seeds" if seeds else "std over evaluation seeds"
+    chosen = "" if seeds is None else " --seeds " + " ".join(map(str, seeds))
+    command = f"spatialactor reproduce {table} --scale {scale}{chosen}"
+    trained_seeds = sorted({j.seed for j in jobs if j.seed is not None})
+    spread = "std over training seeds" if trained_seeds else "std over evaluation seeds"
     trained = ("each column from runs trained under that column's noise"
                if spec.train_noise == "matched" else "every column from the same clean-trained runs")  # fmt: skip
     payload: dict[str, Any] = {
@@ -81,8 +86,12 @@ def reproduce_table(
     if scale_spec.script:
         shown = f"`bash {scale_spec.script}` (its shards, then `{command}`)"
     md = [f"# {table} ({spec.paper or ''}), scale `{scale}`", "", f"Command: {shown}", "",
-          f"Machine: {machine()}", "", f"Success rates in %, mean ± {spread}; {trained}.", "",
-          format_rows(rows, noises, spec.paper_numbers), ""]  # fmt: skip
+          f"Machine: {machine()}", "", f"Success rates in %, mean ± {spread}; {trained}.", ""]  # fmt: skip
+    partial = seeds is not None and trained_seeds != list(scale_spec.seeds or [])
+    if partial:
+        payload["training_seeds"] = trained_seeds
+        md += [f"**Interim**: training seeds {trained_seeds} of the scale's {list(scale_spec.seeds or [])}.", ""]
+    md += [format_rows(rows, noises, spec.paper_numbers), ""]
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference
@@ -94,7 +103,7 @@ def reproduce_table(
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
     reference_cm = payload.get("offline_reference", {}).get("trans_cm")
     if spec.claims:
-        judged = [judge_claim(c, rows, reference_cm) for c in spec.claims]
+        judged = [judge_claim(c, rows, reference_cm, len(trained_seeds) or None) for c in spec.claims]
         payload["claims"] = judged
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
