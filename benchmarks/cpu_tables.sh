@@ -14,6 +14,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SA=.venv/bin/spatialactor
+# this checkout's code, also when .venv was installed from another checkout (a campaign pinned to a
+# commit in a `git worktree`, with .venv linked: docs/experiments.md)
+PYTHONPATH="$PWD/src:$PWD/src/plugins:$(printf '%s:' "$PWD"/plugins/*/src)${PYTHONPATH:-}"
+export PYTHONPATH
 DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
 WEIGHTS=${WEIGHTS:-weights}
