@@ -130,16 +130,20 @@ scales:
   # matched), the ablation table is 4 rows x 2 levels and the noise table 2 rows x 3 levels (its
   # heavy runs are the ablation table's): 12 runs per training seed; the views table adds 8. Every
   # row trains on the tasks it is evaluated on (those whose keyframes the oracle replays), with the
-  # same demos, steps and seeds. Budget from two probes of the full model
-  # (benchmarks/results/cpu_probe.md): 16 demos per task and 500 steps underfit (5.4 cm held out,
-  # 11 %); 32 demos per task reached 43 % at 1000 of 3000 steps. A run is ~65 min at 1.3 s per step.
+  # same demos, steps and seeds. Budget from probes of the full model (benchmarks/results/cpu_probe.md):
+  # with 4 demos per variation the model memorised its keyframes (0.3 cm) and reached 40-47 % at
+  # 1000-3000 steps, held-out 2.8-4.3 cm, and LiftPegUpright, the one task with a single variation,
+  # had 4 demos where the others had 32 (0 / 5 episodes, from a held-out error of 0.6 cm: its
+  # closed loop left the 4 demonstrated states). Now 8 per variation and at least 64 per task. A run
+  # is ~45 min at 1.3 s per step.
   cpu:
     preset: tiny-sim-expert
-    demos_per_variation: 4
+    demos_per_variation: 8
+    min_demos_per_task: 64  # a one-variation task gets 64 demos, not 8
     seeds: [0, 1, 2]
     heldout_per_variation: 1  # held-out demos of the eval suite for the keyframe errors
     script: benchmarks/cpu_tables.sh  # runs this scale's tables on 2 cores
-    set: [data.suite=replayable, data.demos_per_task=32, train.steps=3000, train.checkpoint_every=250,
+    set: [data.suite=replayable, data.demos_per_task=64, train.steps=2000, train.checkpoint_every=250,
           eval.suite=replayable, eval.episodes=5, eval.max_keyframes=10]
   paper:
     preset: paper

@@ -4,8 +4,8 @@
 # table's runs of that seed split over two single-threaded processes and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
 # finished runs and evaluations; "interim" until the last seed). Every step resumes: re-run after a
-# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~65 min
-# per run, a seed of all three tables is about 20 runs: ~11 hours on two cores.
+# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~45 min
+# per run, a seed of all three tables is about 20 runs: ~8 hours on two cores.
 #
 #   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
@@ -36,7 +36,7 @@ if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
 fi
 # training demos, and the held-out demos of the keyframe errors (generated here, before the shards
 # start, so that two processes never write one demo set)
-$SA demos --suite replayable --per-variation 4 --out "$DATA/replayable-pv4" --workers 2
+$SA demos --suite replayable --per-variation 8 --min-per-task 64 --out "$DATA/replayable-pv8-pt64" --workers 2
 $SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2
 
 # seed by seed: every table's seed-0 runs first, then its table (marked interim), then seed 1, ...

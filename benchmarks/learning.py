@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", default="smoke")
     p.add_argument("--per-variation", type=int, default=16, help="Training demos per variation.")
     p.add_argument("--demos-per-task", type=int, default=None, help="Default: all the training demos.")
+    p.add_argument("--min-per-task", type=int, default=None,
+                   help="Generate at least this many training demos per task (tasks with few variations get more).")
     p.add_argument("--heldout-per-variation", type=int, default=2)
     p.add_argument("--steps", type=int, default=800)
     p.add_argument("--milestones", type=int, nargs="+", default=[200, 400, 600, 800])
@@ -167,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     from spatialactor_core.suites import suite_task_ids
 
     cat = Catalog.discover()
-    data = ensure_demos(args.suite, args.per_variation, args.data_root, args.workers)
+    data = ensure_demos(args.suite, args.per_variation, args.data_root, args.workers, min_per_task=args.min_per_task)
     heldout = ensure_demos(args.suite, args.heldout_per_variation, args.data_root, args.workers, heldout=True)
     if args.demos_per_task is None:
         counts = json.loads((data / "index.json").read_text())["episodes"]

@@ -163,6 +163,13 @@ def test_demos_keyframes_resume_and_dataset(tmp_path):
     assert not list((root / "episodes" / TASK).glob(".tmp-*"))
     index = json.loads((root / "index.json").read_text())
     assert len(index["episodes"]) == 2
+    # at least 16 demos per task: 2 per variation of this task's 8, so variation 0 gets a second one
+    s3 = generate_demos(TASK, 1, root, variations=[0], progress=False, min_per_task=16)
+    assert s3["new"] == 1 and len(list((root / "episodes" / TASK).glob("v00_i0001_*"))) == 1
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert (manifest["per_variation"], manifest["min_per_task"]) == (1, 16)
+    index = json.loads((root / "index.json").read_text())
+    assert index["episodes"][0]["episode_id"].endswith("/v00_i0000_s0")
 
     meta = index["episodes"][0]
     kfs = meta["keyframes"]

@@ -113,6 +113,9 @@ class ScaleSpec(FrozenModel):
 
     preset: str = "paper"
     demos_per_variation: PositiveInt | None = Field(None, description="Default: a quarter of the most demos a row trains on.")
+    min_demos_per_task: PositiveInt | None = Field(
+        None, description="Training demos per task at least (more per variation for tasks with few variations)."
+    )
     seeds: tuple[int, ...] | None = Field(None, description="Train every row once per seed; None: once.")
     heldout_per_variation: NonNegativeInt = Field(0, description="Held-out demos of the eval suite for keyframe errors.")
     script: str | None = Field(None, description="The script that runs this scale's tables (shown in the report).")

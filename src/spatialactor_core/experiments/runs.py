@@ -14,13 +14,18 @@ from .rows import OFFLINE_METRICS, RowResult
 
 __all__ = ["ensure_demos", "eval_dir", "evaluate_run", "run_ablation", "run_row"]
 
-def ensure_demos(suite: str, per_variation: int, data_root: Path, workers: int, *, heldout: bool = False) -> Path:
-    """The demonstration set of ``suite`` under ``data_root``, generated (or completed) if needed;
-    ``heldout`` gives a set from seeds no training demo or evaluation episode uses."""
+def ensure_demos(
+    suite: str, per_variation: int, data_root: Path, workers: int, *, heldout: bool = False, min_per_task: int | None = None
+) -> Path:
+    """The demonstration set of ``suite`` under ``data_root`` (``<suite>-pv<N>[-pt<M>][-heldout]``),
+    generated (or completed) if needed; ``heldout`` gives a set from seeds no training demo or
+    evaluation episode uses; ``min_per_task``: see :func:`~spatialactor_core.sim.demos.generate_demos`."""
     from ..sim.demos import generate_demos
 
-    out = Path(data_root) / f"{suite}-pv{per_variation}{'-heldout' if heldout else ''}"
-    generate_demos(suite, per_variation, out, workers=workers, seed0=HELDOUT_SEED0 if heldout else 0)
+    name = f"{suite}-pv{per_variation}{'' if min_per_task is None else f'-pt{min_per_task}'}{'-heldout' if heldout else ''}"
+    out = Path(data_root) / name
+    generate_demos(suite, per_variation, out, workers=workers, seed0=HELDOUT_SEED0 if heldout else 0,
+                   min_per_task=min_per_task)  # fmt: skip
     return out
 
 

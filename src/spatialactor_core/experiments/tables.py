@@ -51,7 +51,7 @@ def reproduce_table(
         raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
     demos_needed = max(j.resolved.config.data.demos_per_task for j in jobs)
     per_variation = scale_spec.demos_per_variation or max(1, math.ceil(demos_needed / 4))
-    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers)
+    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers, min_per_task=scale_spec.min_demos_per_task)
     offline_data = None
     if scale_spec.heldout_per_variation:
         eval_suites = {j.resolved.config.eval.suite for j in jobs}

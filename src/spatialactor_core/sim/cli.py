@@ -40,6 +40,8 @@ def cmd_demos(args: argparse.Namespace) -> int:
         return _error(msg)
     if args.per_variation < 1:
         return _error(f"--per-variation must be >= 1, got {args.per_variation}")
+    if args.min_per_task is not None and args.min_per_task < 1:
+        return _error(f"--min-per-task must be >= 1, got {args.min_per_task}")
     if args.workers < 1:
         return _error(f"--workers must be >= 1, got {args.workers}")
     from ..outdirs import check_output_dir
@@ -47,7 +49,8 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
     try:
         check_output_dir(args.out, "--out")
-        summary = generate_demos(args.suite, args.per_variation, args.out, workers=args.workers, seed0=args.seed)
+        summary = generate_demos(args.suite, args.per_variation, args.out, workers=args.workers, seed0=args.seed,
+                                 min_per_task=args.min_per_task)  # fmt: skip
     except (ValueError, SpatialActorError) as e:
         return _error(str(e))
     print(json.dumps(summary, indent=2))
@@ -134,6 +137,8 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--suite", required=True, help="suite name (core, smoke) or a task id SA-...-v1")
     p.add_argument("--per-variation", type=int, required=True, help="successful demos per task variation")
+    p.add_argument("--min-per-task", type=int, default=None,
+                   help="at least this many demos per task (more per variation for tasks with few variations)")
     p.add_argument("--out", required=True, help="dataset directory (keep it outside git)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed of the deterministic seed scheme (default 0)")

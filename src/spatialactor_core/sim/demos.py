@@ -291,12 +291,16 @@ def generate_demos(
     exact: bool = False,
     progress: bool = True,
     variations: list[int] | None = None,
+    min_per_task: int | None = None,
 ) -> dict[str, Any]:
     """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
 
     Args:
         suite: a suite name of :data:`~spatialactor_core.suites.SUITES` or a task id.
         per_variation: successful demos per (task, variation).
+        min_per_task: at least this many demos of every task: a task with few variations gets
+            ``ceil(min_per_task / variations)`` per variation when that is more than ``per_variation``
+            (a task with one variation would otherwise get ``per_variation`` demos in all).
         out_dir: dataset root (outside git).
         workers: processes (``multiprocessing`` spawn); 1 runs in this process.
         seed0: first seed of the deterministic seed scheme (module docstring).
@@ -323,6 +327,8 @@ def generate_demos(
 
     if per_variation < 1:
         raise ValueError(f"per_variation must be >= 1, got {per_variation}")
+    if min_per_task is not None and min_per_task < 1:
+        raise ValueError(f"min_per_task must be >= 1, got {min_per_task}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     root = Path(out_dir)
@@ -345,8 +351,10 @@ def generate_demos(
             raise ValueError(f"{mpath} was generated with a different config: {old}; use a new --out")
         manifest["tasks"] = sorted(set(old.get("tasks", [])) | set(task_ids))
         manifest["per_variation"] = max(per_variation, int(old.get("per_variation", 0)))
+        manifest["min_per_task"] = max(min_per_task or 0, int(old.get("min_per_task") or 0)) or None
     else:
         manifest["per_variation"] = per_variation
+        manifest["min_per_task"] = min_per_task
     for ep in store.episode_dirs(root):  # the finished episodes are skipped: each must be readable
         store.read_json(ep / "meta.json")
     store.atomic_write_json(mpath, manifest)
@@ -356,10 +364,12 @@ def generate_demos(
     done = {(d.parent.name, d.name.split("_")[0], d.name.split("_")[1]) for d in store.episode_dirs(root)}
     units = []
     for task_id in task_ids:
-        for v in range(TASKS[task_id].NUM_VARIATIONS):
+        num_variations = TASKS[task_id].NUM_VARIATIONS
+        count = per_variation if min_per_task is None else max(per_variation, -(-min_per_task // num_variations))
+        for v in range(num_variations):
             if variations is not None and v not in variations:
                 continue
-            for i in range(per_variation):
+            for i in range(count):
                 if (task_id, f"v{v:02d}", f"i{i:04d}") in done:
                     continue
                 units.append((str(root), task_id, v, i, demo_seeds(seed0, v, i, max_attempts), camera_rig, exact))
