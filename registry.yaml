@@ -134,8 +134,8 @@ scales:
   # with 4 demos per variation the model memorised its keyframes (0.3 cm) and reached 40-47 % at
   # 1000-3000 steps, held-out 2.8-4.3 cm, and LiftPegUpright, the one task with a single variation,
   # had 4 demos where the others had 32 (0 / 5 episodes, from a held-out error of 0.6 cm: its
-  # closed loop left the 4 demonstrated states). Now 8 per variation and at least 64 per task. A run
-  # is ~45 min at 1.3 s per step.
+  # closed loop left the 4 demonstrated states). Now 8 per variation and at least 64 per task: 50 / 43 %
+  # at 1000 / 2000 steps, 2.7 / 2.8 cm held out (one seed, 30 episodes). A run is ~45 min at 1.3 s per step.
   cpu:
     preset: tiny-sim-expert
     demos_per_variation: 8
