@@ -122,14 +122,12 @@ class SpatialActorPolicy(nn.Module):
         vv = self.config.model.virtual_views
         if self.views is None or vv is None or vv.expert_input != "cameras" or self.depth_expert is None:
             return None
-        features = self.expert_features(rearrange(obs.rgb, "b v c h w -> (b v) c h w"))
+        features = self.expert_features(rearrange(obs.rgb, "b v c h w -> (b v) c h w")) or {}
         size = self.config.model.image_size
-        out = {}
-        for name, f in (features or {}).items():
-            grid = max(1, size // self.depth_expert.feature_specs[name].stride)
-            cams = rearrange(f, "(b v) c h w -> b v c h w", b=obs.batch_size)
-            out[name] = rearrange(self.views.splat_features(obs, cams, grid, centre), "b v c h w -> (b v) c h w")
-        return out
+        grids = {name: max(1, size // self.depth_expert.feature_specs[name].stride) for name in features}
+        cams = {name: rearrange(f, "(b v) c h w -> b v c h w", b=obs.batch_size) for name, f in features.items()}
+        carried = self.views.splat_features(obs, cams, grids, centre)
+        return {name: rearrange(f, "b v c h w -> (b v) c h w") for name, f in carried.items()}
 
     def encode(
         self, obs: Observation, expert: dict[str, Float[Tensor, "N Ce he we"]] | None = None

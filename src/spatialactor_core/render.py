@@ -27,6 +27,7 @@ read the camera RGB it was trained on while the policy sees virtual views.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import torch
@@ -253,35 +254,50 @@ class VirtualViews(nn.Module):
     def splat_features(
         self,
         obs: Observation,
-        features: Float[Tensor, "B Vc C h w"],
-        grid: int,
+        features: Mapping[str, Float[Tensor, "B Vc C h w"]],
+        grids: Mapping[str, int],
         centre: Float[Tensor, "B 3"] | None = None,
         supersample: int = 4,
-    ) -> Float[Tensor, "B V C G G"]:
-        """Feature maps of ``obs``'s camera images carried into the views, on a ``grid`` x ``grid``
-        map per view.
+    ) -> dict[str, Float[Tensor, "B V C G G"]]:
+        """Feature maps of ``obs``'s camera images carried into the views: map ``name`` on a
+        ``grids[name]`` x ``grids[name]`` map per view.
 
-        The z-buffer is taken at ``grid * supersample`` pixels; each of those pixels takes the
-        feature of the cell of the camera map that holds its winning camera pixel, and each grid
-        cell the mean over its ``supersample^2`` pixels that a point won (0 where none did).
+        The z-buffer is taken at ``grid * supersample`` pixels (once per distinct grid, from one
+        cloud); each of those pixels takes the feature of the cell of the camera map that holds its
+        winning camera pixel, and each grid cell the mean over its ``supersample^2`` pixels that a
+        point won (0 where none did).
 
         Raises:
             EmptyCloudError: as :meth:`cloud`.
         """
-        b, vc, c, h, w = features.shape
-        img_h, img_w = obs.image_size
-        size = grid * supersample
         xyz, valid = self.cloud(obs, centre)
-        k, pose = ortho_cameras(self.cfg.views, self.centre.cpu(), self.side, size)
-        source, _ = zbuffer(xyz, valid, k, pose, size)  # (B, V, s, s), into the B * Vc * H * W pixels
-        hit = source >= 0
-        pixel = source.clamp_min(0)
-        image, yx = pixel // (img_h * img_w), pixel % (img_h * img_w)  # image = b * Vc + camera
-        cell = (image * h + (yx // img_w) * h // img_h) * w + (yx % img_w) * w // img_w  # (B, V, s, s)
-        table = rearrange(features, "b v c h w -> (b v h w) c")
-        picked = table.index_select(0, cell.flatten()) * rearrange(hit, "b v y x -> (b v y x) 1").to(table.dtype)
-        picked = rearrange(picked, "(n y x) c -> n c y x", y=size, x=size)  # (B*V, C, s, s)
-        count = F.avg_pool2d(rearrange(hit, "b v y x -> (b v) 1 y x").to(table.dtype), supersample)
-        total = F.avg_pool2d(picked, supersample)  # (B*V, C, G, G)
-        mean = torch.where(count > 0, total / count.clamp_min(1e-12), total.new_zeros(()))
-        return rearrange(mean, "(b v) c y x -> b v c y x", b=b)
+        sources: dict[int, Tensor] = {}
+        out = {}
+        for name, f in features.items():
+            size = grids[name] * supersample
+            if size not in sources:
+                k, pose = ortho_cameras(self.cfg.views, self.centre.cpu(), self.side, size)
+                sources[size] = zbuffer(xyz, valid, k, pose, size)[0]  # (B, V, s, s), into the B * Vc * H * W pixels
+            out[name] = _winner_means(f, sources[size], obs.image_size, supersample)
+        return out
+
+
+def _winner_means(
+    features: Float[Tensor, "B Vc C h w"], source: Int64[Tensor, "B V S S"], image_hw: tuple[int, int], supersample: int
+) -> Float[Tensor, "B V C G G"]:
+    """Per virtual pixel the feature of the camera-map cell holding its winning camera pixel
+    (``source``, -1 for none), then the mean over each ``supersample`` x ``supersample`` block."""
+    b, _, _, h, w = features.shape
+    img_h, img_w = image_hw
+    size = source.shape[-1]
+    hit = source >= 0
+    pixel = source.clamp_min(0)
+    image, yx = pixel // (img_h * img_w), pixel % (img_h * img_w)  # image = b * Vc + camera
+    cell = (image * h + (yx // img_w) * h // img_h) * w + (yx % img_w) * w // img_w  # (B, V, S, S)
+    table = rearrange(features, "b v c h w -> (b v h w) c")
+    picked = table.index_select(0, cell.flatten()) * rearrange(hit, "b v y x -> (b v y x) 1").to(table.dtype)
+    picked = rearrange(picked, "(n y x) c -> n c y x", y=size, x=size)  # (B*V, C, S, S)
+    count = F.avg_pool2d(rearrange(hit, "b v y x -> (b v) 1 y x").to(table.dtype), supersample)
+    total = F.avg_pool2d(picked, supersample)  # (B*V, C, G, G)
+    mean = torch.where(count > 0, total / count.clamp_min(1e-12), total.new_zeros(()))
+    return rearrange(mean, "(b v) c y x -> b v c y x", b=b)

@@ -129,7 +129,7 @@ def test_camera_features_travel_with_their_pixels_into_the_views() -> None:
     views = VirtualViews(DEFAULT_WORKSPACE_BOUNDS, VirtualViewsConfig(), 32)
     features = obs.world_points()  # (B, Vc, 3, H, W): full resolution, a feature per pixel
     grid, supersample = 8, 4
-    carried = views.splat_features(obs, features, grid, supersample=supersample)  # (B, V, 3, 8, 8)
+    carried = views.splat_features(obs, {"xyz": features}, {"xyz": grid}, supersample=supersample)["xyz"]
     assert carried.shape == (2, 3, 3, grid, grid)
     k, pose = ortho_cameras(views.cfg.views, views.centre, views.side, grid * supersample)
     xyz, valid = views.cloud(obs)
@@ -144,8 +144,9 @@ def test_camera_features_travel_with_their_pixels_into_the_views() -> None:
     # coarser camera maps (stride 4): each pixel reads its own cell, so a map constant per camera
     # image gives that constant wherever the image's points win
     marks = torch.arange(6, dtype=torch.float).view(2, 3, 1, 1, 1).expand(2, 3, 1, 6, 6)
-    by_camera = views.splat_features(obs, marks, grid, supersample=1)  # (B, V, 1, 8, 8)
-    owner = views.splat_features(obs, marks.repeat_interleave(4, -1).repeat_interleave(4, -2), grid, supersample=1)
+    fine = marks.repeat_interleave(4, -1).repeat_interleave(4, -2)  # the same marks at full resolution
+    both = views.splat_features(obs, {"coarse": marks, "fine": fine}, {"coarse": grid, "fine": grid}, supersample=1)
+    by_camera, owner = both["coarse"], both["fine"]  # (B, V, 1, 8, 8) each
     assert_close(by_camera, owner)
     assert set(by_camera[0].unique().tolist()) <= {0.0, 1.0, 2.0}  # sample 0 reads its own cameras only
     assert set(by_camera[1].unique().tolist()) <= {0.0, 3.0, 4.0, 5.0}
@@ -155,7 +156,7 @@ def test_zoomed_features_come_from_the_zoomed_cube_only() -> None:
     obs, _ = tiny_batch(B=1, V=3, H=24)
     views = VirtualViews(DEFAULT_WORKSPACE_BOUNDS, VirtualViewsConfig(), 32, zoom=4.0)
     centre = obs.world_points()[0, 0, :, 12, 12][None]  # a point the first camera sees
-    carried = views.splat_features(obs, obs.world_points(), 8, centre)  # means of the winners' world points
+    carried = views.splat_features(obs, {"xyz": obs.world_points()}, {"xyz": 8}, centre)["xyz"]  # winners' mean points
     cells = carried.norm(dim=2) > 0  # (B, V, 8, 8)
     assert cells.any() and not cells.all()
     inside = ((carried - centre.view(1, 1, 3, 1, 1)).abs() <= views.side / 2 / views.zoom + 1e-6).all(dim=2)
