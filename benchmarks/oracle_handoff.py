@@ -33,7 +33,8 @@ def _xyz(xyz: np.ndarray) -> list[float]:
 def _euler(quat: np.ndarray) -> list[float]:
     from scipy.spatial.transform import Rotation
 
-    return np.round(Rotation.from_quat(np.asarray(quat)[[1, 2, 3, 0]]).as_euler("xyz", degrees=True), 0).tolist()  # fmt: skip
+    angles = Rotation.from_quat(np.asarray(quat)[[1, 2, 3, 0]]).as_euler("xyz", degrees=True)
+    return np.round(angles, 0).tolist()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
                     act = dataclasses.replace(
                         act, xyz=torch.tensor(np.asarray(kf.xyz, dtype=np.float32))[None],
                         quat=torch.tensor(np.asarray(kf.quat, dtype=np.float32))[None],
-                        gripper_open=torch.tensor([bool(kf.gripper_open)]), ignore_collision=torch.tensor([bool(kf.ignore_collision)]),
+                        gripper_open=torch.tensor([bool(kf.gripper_open)]),
+                        ignore_collision=torch.tensor([bool(kf.ignore_collision)]),
                     )  # fmt: skip
                 res = executor.execute(act)
                 gripper_open = bool(act.gripper_open[0])
@@ -100,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"# Oracle hand-off: {args.task}", "", f"`{command}`", ""]
     for r in episodes:
         lines += [f"## Episode {r['episode']}: own loop {r['own']['status']}, hand-off {r['handoff']['status']}", "",
-                  "| k | oracle | own loop (error cm) | hand-off prediction (error cm) |", "| --- | --- | --- | --- |"]  # fmt: skip
+                  "| k | oracle | own loop (error cm) | hand-off prediction (error cm) |",
+                  "| --- | --- | --- | --- |"]  # fmt: skip
         for k in range(max(len(r["oracle"]), len(r["own"]["keyframes"]))):
             cells = []
             for part in (r["oracle"], r["own"]["keyframes"], r["handoff"]["keyframes"]):
