@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     print(report)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.with_suffix(".json").write_text(json.dumps({"command": command, "episodes": episodes}, indent=2) + "\n")
+        payload = {"command": command, "episodes": episodes}
+        args.out.with_suffix(".json").write_text(json.dumps(payload, indent=2) + "\n")
         args.out.with_suffix(".md").write_text(report)
     return 0
 
