@@ -135,7 +135,8 @@ scales:
   # 1000-3000 steps, held-out 2.8-4.3 cm, and LiftPegUpright, the one task with a single variation,
   # had 4 demos where the others had 32 (0 / 5 episodes, from a held-out error of 0.6 cm: its
   # closed loop left the 4 demonstrated states). Now 8 per variation and at least 64 per task: 50 / 43 %
-  # at 1000 / 2000 steps, 2.7 / 2.8 cm held out (one seed, 30 episodes). A run is ~45 min at 1.3 s per step.
+  # at 1000 / 2000 steps, 2.7 / 2.8 cm held out (one seed, 30 episodes): the second 1000 steps bought
+  # nothing, so the scale trains 1000 (a run is ~25 min at 1.3 s per step, one thread).
   cpu:
     preset: tiny-sim-expert
     demos_per_variation: 8
@@ -143,7 +144,7 @@ scales:
     seeds: [0, 1, 2]
     heldout_per_variation: 1  # held-out demos of the eval suite for the keyframe errors
     script: benchmarks/cpu_tables.sh  # runs this scale's tables on 2 cores
-    set: [data.suite=replayable, data.demos_per_task=64, train.steps=2000, train.checkpoint_every=250,
+    set: [data.suite=replayable, data.demos_per_task=64, train.steps=1000, train.checkpoint_every=250,
           eval.suite=replayable, eval.episodes=5, eval.max_keyframes=10]
   paper:
     preset: paper

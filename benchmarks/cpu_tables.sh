@@ -4,8 +4,14 @@
 # table's runs of that seed split over two single-threaded processes and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
 # finished runs and evaluations; "interim" until the last seed). Every step resumes: re-run after a
-# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~45 min
-# per run, a seed of all three tables is about 20 runs: ~8 hours on two cores.
+# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~25 min
+# per run, a seed of all three tables is about 20 runs: ~4 hours on two cores.
+#
+# Every finished evaluation is also recorded under RECORDS (benchmarks/results/runs/cpu: small json
+# files, committed), and a recorded one is re-used instead of trained again: a campaign longer than
+# one machine's life goes on from a fresh clone where the last machine stopped. The demos are
+# generated exactly (`exact=True`), so a fresh clone's demos, and with them the runs' names, are
+# those the records were made on.
 #
 #   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
@@ -22,6 +28,7 @@ DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
 WEIGHTS=${WEIGHTS:-weights}
 LOGS=${LOGS:-$RUNS/logs}
+RECORDS=${RECORDS:-benchmarks/results/runs/cpu}
 TABLES=${TABLES:-ablation noise views}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
@@ -46,6 +53,7 @@ for seed in $SEEDS; do
     pids=()
     for shard in 0 1; do
       $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "$seed" --shard "$shard/2" \
+        --records "$RECORDS" \
         >"$LOGS/$table-seed$seed-shard$shard.log" 2>&1 &
       pids+=($!)
     done
@@ -53,6 +61,6 @@ for seed in $SEEDS; do
   done
   done_seeds+=("$seed")
   for table in $TABLES; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "${done_seeds[@]}"
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --seeds "${done_seeds[@]}"
   done
 done

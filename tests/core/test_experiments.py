@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -266,3 +267,25 @@ def test_unknown_training_noise_mode_fails_at_load(catalog, tmp_path):
     path.write_text(textwrap.dedent(REGISTRY).replace("train_noise: matched", "train_noise: always"))
     with pytest.raises(ConfigError, match="train_noise must be 'none'.*or 'matched'"):
         Catalog(catalog.pm, catalog.report, registry_path=path).registry_file
+
+
+def test_run_records_are_reused_only_for_the_same_weights_and_name_a_corrupt_file(tmp_path):
+    from spatialactor_core.experiments.records import RunRecords
+
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"config": {"episodes": 1}, "episodes": {"t|0|0": {"success": True}},
+                                   "summary": {"mean": 1.0, "std": 0.0}}))  # fmt: skip
+    book = RunRecords(tmp_path / "records")
+    path = book.save_eval("run-a", "none", "0123456789ab", results, {"steps": 3, "weights": {"expert": "aa"}})
+    assert path == tmp_path / "records" / "run-a" / "eval-none-01234567.json"
+    record = book.load_eval("run-a", "none", "0123456789ab", {"expert": "aa"})
+    assert record["summary"]["mean"] == 1.0 and record["provenance"]["steps"] == 3 and "date" in record["provenance"]
+    assert book.load_eval("run-a", "none", "0123456789ab", {"expert": "bb"}) is None  # other pretrained weights
+    assert book.load_eval("run-a", "heavy", "0123456789ab", {"expert": "aa"}) is None  # another noise level
+    assert book.load_eval("run-a", "none", "fedcba987654", {"expert": "aa"}) is None  # another eval protocol
+    book.save_offline("run-a", "none", "d" * 16, {"key": {"data": "/local/path"}, "trans_cm": 2.5}, {"weights": {}})
+    offline = book.load_offline("run-a", "none", "d" * 16, {})
+    assert offline["trans_cm"] == 2.5 and "key" not in offline  # the machine-local cache key is not recorded
+    path.write_text("{ not json")
+    with pytest.raises(ConfigError, match="eval-none-01234567.json: not a readable run record"):
+        book.load_eval("run-a", "none", "0123456789ab", {"expert": "aa"})

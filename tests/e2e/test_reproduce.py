@@ -4,6 +4,7 @@ their runs and evaluations, with per-seed success rates and held-out keyframe er
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import yaml
@@ -58,3 +59,22 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     table = json.loads((tmp_path / "interim" / "e2e.json").read_text())
     assert table["training_seeds"] == [0] and table["rows"][0]["run_dirs"] == [row["run_dirs"][0]]
     assert "**Interim**: training seeds [0] of the scale's [0, 1]" in (tmp_path / "interim" / "e2e.md").read_text()
+
+    # run records: the finished evaluations recorded, then the same table on a machine without the runs
+    recorded = [a if a != str(tmp_path / "results") else str(tmp_path / "recorded") for a in common]
+    assert main([*recorded, "--records", str(tmp_path / "records")]) == 0
+    files = sorted(p.relative_to(tmp_path / "records").as_posix() for p in (tmp_path / "records").rglob("*.json"))
+    assert len(files) == 8 and all(f.split("/")[0] in {r.name for r in runs} for f in files)  # 2 runs x (2 evals + 2 offline)
+    record = json.loads(next((tmp_path / "records").rglob("eval-none-*.json")).read_text())
+    assert record["provenance"]["steps"] == 2 and "machine" in record["provenance"] and len(record["episodes"]) == 1
+    for r in runs:
+        shutil.rmtree(r)
+    fresh = [a if a != str(tmp_path / "results") else str(tmp_path / "fresh") for a in common]
+    assert main([*fresh, "--records", str(tmp_path / "records")]) == 0
+    assert not list((tmp_path / "runs").glob("rvt2-baseline-*"))  # nothing trained or evaluated again
+    again = json.loads((tmp_path / "fresh" / "e2e.json").read_text())
+    keys = ("success", "per_seed", "episodes", "offline")
+    first = json.loads((tmp_path / "results" / "e2e.json").read_text())
+    assert [{k: r[k] for k in keys} for r in again["rows"]] == [{k: r[k] for k in keys} for r in first["rows"]]
+    assert again["records"] == {"dir": str(tmp_path / "records"), "evaluations": 4, "reused": 4}
+    assert "4 of the 4 evaluations re-used" in (tmp_path / "fresh" / "e2e.md").read_text()

@@ -20,8 +20,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..tracking import check_tracking_uri
 
     shard = parse_shard(args.shard)
-    for flag, path in (("--data-root", args.data_root), ("--runs", args.runs), ("--results", args.results)):
-        check_output_dir(path, flag)  # before any demo is generated
+    for flag, path in (("--data-root", args.data_root), ("--runs", args.runs), ("--results", args.results),
+                       ("--records", args.records)):
+        if path is not None:
+            check_output_dir(path, flag)  # before any demo is generated
     if args.tracking_uri is not None:
         check_tracking_uri(args.tracking_uri)
     if shard[1] > 1 and "OMP_NUM_THREADS" not in os.environ:
@@ -34,7 +36,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
-        seeds=args.seeds,
+        seeds=args.seeds, records=args.records,
     )  # fmt: skip
     if path is None:
         print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
@@ -57,4 +59,7 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="Run only jobs I, I+N, ... (seed-major) and write no table; N processes split a table.")
     p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
                    help="Only these of the scale's training seeds (an interim table; one seed judges no claim).")
+    p.add_argument("--records", type=Path, default=None, metavar="DIR",
+                   help="Run records to re-use and extend (small json files, meant for git): a campaign that spans "
+                        "machines carries its finished evaluations forward without checkpoints.")
     p.set_defaults(func=cmd_reproduce)

@@ -25,6 +25,8 @@ class RowResult:
     episodes: dict[str, int] = field(default_factory=dict)  # noise -> episodes behind the mean
     # noise -> held-out keyframe errors (``spatialactor_core.offline``): metric -> (mean, std over seeds)
     offline: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
+    # the noise levels whose evaluation was re-used from run records (``experiments.records``), per run
+    recorded: tuple[str, ...] = ()
 
 
 def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises: tuple[str, ...]) -> list[RowResult]:
@@ -55,5 +57,6 @@ def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises
             name, first.hash, first.toggles, success, first.run_dir, per_seed=per_seed,
             run_dirs=tuple(r.run_dir for _, r in mine),
             episodes={n: sum(r.episodes.get(n, 0) for _, r in at[n]) for n in noises}, offline=offline,
+            recorded=tuple(n for _, r in mine for n in r.recorded),
         ))  # fmt: skip
     return out

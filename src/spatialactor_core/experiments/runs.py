@@ -10,6 +10,7 @@ from typing import Any
 from ..catalog import Catalog, Resolved
 from ..errors import ConfigError
 from ..seeds import HELDOUT_SEED0
+from .records import RunRecords, weights_digests
 from .rows import OFFLINE_METRICS, RowResult
 
 __all__ = ["ensure_demos", "eval_dir", "evaluate_run", "run_ablation", "run_row"]
@@ -62,42 +63,68 @@ def run_row(
     tracking_uri: str | None = None,
     offline_data: Path | None = None,
     device: str | None = None,
+    records: RunRecords | None = None,
 ) -> RowResult:
     """Train (or re-use) one resolved config, then evaluate it at each noise level: success rates
-    in simulation, and with ``offline_data`` also keyframe errors on those held-out demos."""
+    in simulation, and with ``offline_data`` also keyframe errors on those held-out demos.
+
+    With ``records``, evaluations recorded there for this run are re-used (nothing is trained when
+    every one the row needs is recorded), and those made here are recorded."""
+    from ..data.dataset import KeyframeDataset
     from ..offline import offline_eval_run
     from ..tracking import Tracker, default_tracking_uri
-    from ..training.trainer import train
+    from ..training.trainer import run_dir_for, train
 
-    result = train(
-        catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri, device=device
-    )
     noises = noises or (resolved.config.eval.noise,)
-    success: dict[str, tuple[float, float]] = {}
-    summaries: dict[str, dict[str, Any]] = {}
-    for noise in noises:
-        summaries[noise] = summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
-        success[noise] = (summary["mean"], summary["std"])
-    offline: dict[str, dict[str, tuple[float, float]]] = {}
-    if offline_data is not None:
+    cfg = resolved.config
+    run = run_dir_for(runs_dir, resolved, KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views).fingerprint).name
+    heldout = KeyframeDataset(offline_data).fingerprint if offline_data is not None else None
+    weights = weights_digests(catalog, cfg.pipeline.model_dump(mode="json")) if records is not None else {}
+    evals: dict[str, dict[str, Any]] = {}
+    errors: dict[str, dict[str, Any]] = {}
+    if records is not None:
         for noise in noises:
-            errors = offline_eval_run(result.checkpoint, result.run_dir, offline_data, noise, catalog)
-            offline[noise] = {k: (float(errors[k]), 0.0) for k in OFFLINE_METRICS}
-    tracker = Tracker(
-        experiment="spatialactor", run_name=result.run_dir.name,
-        tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
-    )  # fmt: skip
-    tracker.log_metrics({f"eval/success_{n}": m for n, (m, _) in success.items()}, result.steps)
-    tracker.log_metrics({f"offline/{k}_{n}": v for n, d in offline.items() for k, (v, _) in d.items()}, result.steps)
-    for noise in noises:
-        table = eval_dir(result.run_dir, resolved, noise) / "results.md"
-        if table.is_file():
-            tracker.log_artifact(table, f"eval-{noise}")
+            if (found := records.load_eval(run, noise, resolved.eval_hash, weights)) is not None:
+                evals[noise] = found
+            if heldout is not None and (found := records.load_offline(run, noise, heldout, weights)) is not None:
+                errors[noise] = found
+    complete = len(evals) == len(noises) and (heldout is None or len(errors) == len(noises))
+    run_dir = str(records.root / run) if complete and records is not None else None
+    if not complete:
+        result = train(catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri,
+                       device=device)  # fmt: skip
+        run_dir = str(result.run_dir)
+        provenance = {"run": run, "steps": result.steps, "weights": weights}
+        for noise in noises:
+            if noise not in evals:
+                summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
+                evals[noise] = {"summary": summary}
+                if records is not None:
+                    results = eval_dir(result.run_dir, resolved, noise) / "results.json"
+                    records.save_eval(run, noise, resolved.eval_hash, results, provenance)
+            if heldout is not None and noise not in errors:
+                errors[noise] = offline_eval_run(result.checkpoint, result.run_dir, offline_data, noise, catalog)
+                if records is not None:
+                    records.save_offline(run, noise, heldout, errors[noise], provenance)
+        tracker = Tracker(
+            experiment="spatialactor", run_name=result.run_dir.name,
+            tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
+        )  # fmt: skip
+        tracker.log_metrics({f"eval/success_{n}": e["summary"]["mean"] for n, e in evals.items()}, result.steps)
+        tracker.log_metrics({f"offline/{k}_{n}": float(e[k]) for n, e in errors.items() for k in OFFLINE_METRICS},
+                            result.steps)  # fmt: skip
+        for noise in noises:
+            table = eval_dir(result.run_dir, resolved, noise) / "results.md"
+            if table.is_file():
+                tracker.log_artifact(table, f"eval-{noise}")
+    summaries = {n: evals[n]["summary"] for n in noises}
     return RowResult(
-        resolved.name, resolved.hash, resolved.toggles, success, str(result.run_dir),
-        per_seed={n: dict(summaries[n].get("per_seed", {})) for n in noises},
-        run_dirs=(str(result.run_dir),), episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
-        offline=offline,
+        resolved.name, resolved.hash, resolved.toggles, {n: (s["mean"], s["std"]) for n, s in summaries.items()},
+        run_dir, per_seed={n: {int(k): v for k, v in summaries[n].get("per_seed", {}).items()} for n in noises},
+        run_dirs=(run_dir,),
+        episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
+        offline={n: {k: (float(e[k]), 0.0) for k in OFFLINE_METRICS} for n, e in errors.items()},
+        recorded=tuple(n for n in noises if "provenance" in evals[n]),
     )  # fmt: skip
 
 

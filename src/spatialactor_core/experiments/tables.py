@@ -14,6 +14,7 @@ from ..catalog import Catalog, Resolved
 from ..errors import ConfigError
 from .claims import format_claims, judge_claim
 from .jobs import plan_jobs
+from .records import RunRecords
 from .report import format_offline, format_rows, machine, plot_rows
 from .rows import aggregate_rows
 from .runs import ensure_demos, run_row
@@ -33,6 +34,7 @@ def reproduce_table(
     tracking_uri: str | None = None,
     shard: tuple[int, int] = (0, 1),
     seeds: Sequence[int] | None = None,
+    records: Path | None = None,
 ) -> Path | None:
     """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
 
@@ -40,7 +42,9 @@ def reproduce_table(
     processes (or machines sharing ``runs_dir``) split the work, and a final call without a shard
     re-uses their finished runs and evaluations and writes the table. With ``seeds`` (a subset of
     the scale's training seeds) only those are run, and a table written from a single seed says so
-    and judges no claim: one seed has no spread to judge by.
+    and judges no claim: one seed has no spread to judge by. With ``records`` (a directory of
+    :class:`~.records.RunRecords`, e.g. committed by an earlier machine) recorded evaluations of the
+    same runs are re-used and new ones are recorded there; the table says how many were re-used.
 
     Raises:
         ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
@@ -60,10 +64,11 @@ def reproduce_table(
         offline_data = ensure_demos(eval_suites.pop(), scale_spec.heldout_per_variation, data_root, workers, heldout=True)
     noises = spec.eval_noise
     index, count = shard
+    book = None if records is None else RunRecords(Path(records))
     results = [
         (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
                       noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,
-                      offline_data=offline_data))
+                      offline_data=offline_data, records=book))
         for job in jobs[index::count]
     ]  # fmt: skip
     if count > 1:
@@ -92,6 +97,12 @@ def reproduce_table(
         payload["training_seeds"] = trained_seeds
         md += [f"**Interim**: training seeds {trained_seeds} of the scale's {list(scale_spec.seeds or [])}.", ""]
     md += [format_rows(rows, noises, spec.paper_numbers), ""]
+    evaluations = sum(1 if job.noise is not None else len(noises) for job in jobs)
+    reused = sum(len(r.recorded) for r in rows)
+    if records is not None:
+        payload["records"] = {"dir": str(records), "evaluations": evaluations, "reused": reused}
+        md += [f"Run records: `{records}` ({reused} of the {evaluations} evaluations re-used from it, the others run "
+               "here and recorded; each record names its commit and machine).", ""]  # fmt: skip
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference

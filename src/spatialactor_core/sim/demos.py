@@ -16,8 +16,10 @@ first) and capturing the camera rig.
 
 Determinism: seeds are fixed, and the same seed in a fresh process gives bit-identical demos.
 Within one process PhysX keeps hidden state across episodes (DESIGN 4b), so an episode's final
-states can differ by up to ~1 cm with the history of its worker; ``exact=True`` reconfigures the
-scene at every reset to remove that, at ~0.2 s per episode.
+states can differ by up to ~1 cm with the history of its worker; ``exact=True`` (the default)
+reconfigures the scene at every reset to remove that, at ~0.2 s per episode, so that a dataset
+(and its fingerprint, which names the runs trained on it) is the same whatever the number of
+workers and on every machine. ``exact=False`` saves that time where reproducibility does not matter.
 """
 
 from __future__ import annotations
@@ -288,7 +290,7 @@ def generate_demos(
     *,
     max_attempts: int = 20,
     camera_rig: dict | None = None,
-    exact: bool = False,
+    exact: bool = True,
     progress: bool = True,
     variations: list[int] | None = None,
     min_per_task: int | None = None,
@@ -306,7 +308,8 @@ def generate_demos(
         seed0: first seed of the deterministic seed scheme (module docstring).
         max_attempts: seeds tried per demo before the unit is given up.
         camera_rig: :class:`~spatialactor_core.sim.cameras.CameraRig` fields as a dict.
-        exact: reconfigure at every reset (bit-reproducible episodes regardless of history).
+        exact: reconfigure at every reset (bit-reproducible episodes regardless of worker history);
+            False is ~0.2 s per episode faster, and its demos depend on how units fell to workers.
         progress: show a tqdm progress bar.
         variations: only these variation ids (default: all of each task).
 

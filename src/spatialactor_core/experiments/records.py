@@ -1,0 +1,130 @@
+"""Run records: what a table needs of a finished run, small enough to commit.
+
+A cpu-scale table is tens of runs of tens of minutes: more than one machine's life. Checkpoints do
+not belong in git, but a table needs only each run's evaluations (every episode's outcome) and its
+held-out keyframe errors. :class:`RunRecords` keeps those, with where and from which commit they
+came, in a directory of json files (``<root>/<run dir name>/``), and ``reproduce --records DIR``
+re-uses a recorded evaluation instead of training and evaluating the run again. A record is
+re-used only for the same run (entry, config hash and training-data fingerprint: the run
+directory's name), the same evaluation protocol (its hash) and noise level, the same held-out
+demos (their fingerprint) and the same pretrained weights (the sha256 of every weights file the
+config resolves); anything else is trained and evaluated afresh.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..atomic import atomic_write_text
+from ..errors import ConfigError
+
+__all__ = ["RunRecords", "code_commit", "weights_digests"]
+
+
+def code_commit() -> str | None:
+    """The git commit of the checkout this package runs from (``+dirty`` with uncommitted changes
+    to tracked files); None outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True)  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
+    """``{weights name: sha256 over its files}`` of every ``weights`` reference in a pipeline config
+    dump that resolves to a local directory (random-init components have none)."""
+    from ..config.base import WeightsRef
+    from ..errors import WeightsError
+
+    refs: dict[str, WeightsRef] = {}
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                if key == "weights" and isinstance(value, dict) and "name" in value:
+                    ref = WeightsRef.model_validate(value)
+                    refs[ref.name] = ref
+                else:
+                    walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(pipeline)
+    out = {}
+    for name, ref in sorted(refs.items()):
+        try:
+            root = catalog.resolve_weights(ref)
+        except WeightsError:
+            continue
+        digest = hashlib.sha256()
+        for f in sorted(p for p in Path(root).rglob("*") if p.is_file()):
+            digest.update(f.relative_to(root).as_posix().encode())
+            digest.update(f.read_bytes())
+        out[name] = digest.hexdigest()
+    return out
+
+
+@dataclass(frozen=True)
+class RunRecords:
+    """A directory of run records: ``<root>/<run>/eval-<noise>-<eval hash>.json`` (the evaluation's
+    ``results.json``: config, every episode, summary) and ``<root>/<run>/offline-<noise>-d<held-out
+    fingerprint>.json`` (keyframe errors), each with a ``provenance`` block: the code commit, the
+    machine, the date, the training steps and the pretrained weights' digests."""
+
+    root: Path
+
+    def _path(self, run: str, name: str) -> Path:
+        return Path(self.root) / run / f"{name}.json"
+
+    def _load(self, path: Path, weights: dict[str, str]) -> dict[str, Any] | None:
+        if not path.is_file():
+            return None
+        try:
+            record = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{path}: not a readable run record ({e}); delete it to re-run that evaluation") from None
+        if record.get("provenance", {}).get("weights", {}) != weights:
+            return None  # trained on other pretrained weights: not this run
+        return record
+
+    def load_eval(self, run: str, noise: str, eval_hash: str, weights: dict[str, str]) -> dict[str, Any] | None:
+        """The recorded evaluation (``results.json`` contents plus ``provenance``), or None."""
+        return self._load(self._path(run, f"eval-{noise}-{eval_hash[:8]}"), weights)
+
+    def load_offline(self, run: str, noise: str, heldout: str, weights: dict[str, str]) -> dict[str, Any] | None:
+        """The recorded held-out keyframe errors (``heldout``: the held-out demos' fingerprint), or None."""
+        return self._load(self._path(run, f"offline-{noise}-d{heldout[:8]}"), weights)
+
+    def save_eval(self, run: str, noise: str, eval_hash: str, results: Path, provenance: dict[str, Any]) -> Path:
+        """Record an evaluation from its ``results.json`` (atomically)."""
+        payload = {**json.loads(Path(results).read_text()), "provenance": _stamped(provenance)}
+        return self._write(self._path(run, f"eval-{noise}-{eval_hash[:8]}"), payload)
+
+    def save_offline(self, run: str, noise: str, heldout: str, errors: dict[str, Any], provenance: dict[str, Any]) -> Path:
+        """Record held-out keyframe errors (atomically); the machine-local cache key is dropped."""
+        payload = {**{k: v for k, v in errors.items() if k != "key"}, "provenance": _stamped(provenance)}
+        return self._write(self._path(run, f"offline-{noise}-d{heldout[:8]}"), payload)
+
+    @staticmethod
+    def _write(path: Path, payload: dict[str, Any]) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
+        return path
+
+
+def _stamped(provenance: dict[str, Any]) -> dict[str, Any]:
+    from .report import machine
+
+    return {"commit": code_commit(), "machine": machine(),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **provenance}  # fmt: skip
