@@ -289,3 +289,23 @@ def test_run_records_are_reused_only_for_the_same_weights_and_name_a_corrupt_fil
     path.write_text("{ not json")
     with pytest.raises(ConfigError, match="eval-none-01234567.json: not a readable run record"):
         book.load_eval("run-a", "none", "0123456789ab", {"expert": "aa"})
+
+
+def test_weights_digests_cover_the_weight_files_only(tmp_path):
+    from spatialactor_core.experiments.records import weights_digests
+
+    class Resolver:
+        def resolve_weights(self, ref):
+            return tmp_path / ref.name
+
+    expert = tmp_path / "my-expert"
+    (expert / "train").mkdir(parents=True)
+    (expert / "model.safetensors").write_bytes(b"weights")
+    (expert / "expert_card.json").write_text('{"seconds": 1}')
+    pipeline = {"kinds": [{"weights": {"name": "my-expert", "path": None}}], "other": {"weights": None}}
+    before = weights_digests(Resolver(), pipeline)
+    (expert / "expert_card.json").write_text('{"seconds": 2}')  # timings and training state differ by machine
+    (expert / "train" / "state.safetensors").write_bytes(b"optimizer")
+    assert weights_digests(Resolver(), pipeline) == before and set(before) == {"my-expert"}
+    (expert / "model.safetensors").write_bytes(b"other weights")
+    assert weights_digests(Resolver(), pipeline) != before

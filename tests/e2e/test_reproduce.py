@@ -64,7 +64,8 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     recorded = [a if a != str(tmp_path / "results") else str(tmp_path / "recorded") for a in common]
     assert main([*recorded, "--records", str(tmp_path / "records")]) == 0
     files = sorted(p.relative_to(tmp_path / "records").as_posix() for p in (tmp_path / "records").rglob("*.json"))
-    assert len(files) == 8 and all(f.split("/")[0] in {r.name for r in runs} for f in files)  # 2 runs x (2 evals + 2 offline)
+    # 2 runs x (2 evaluations + 2 keyframe-error files), named by their runs
+    assert len(files) == 8 and all(f.split("/")[0] in {r.name for r in runs} for f in files)
     record = json.loads(next((tmp_path / "records").rglob("eval-none-*.json")).read_text())
     assert record["provenance"]["steps"] == 2 and "machine" in record["provenance"] and len(record["episodes"]) == 1
     for r in runs:

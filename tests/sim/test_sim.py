@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,6 +149,26 @@ def test_oracle_success_and_resume(tmp_path):
     s = evaluate(_Unreachable, TASK, episodes=1, seeds=[0], out_dir=bad, policy_name="unreachable", progress=False)
     rec = json.loads((bad / "results.json").read_text())["episodes"][f"{TASK}|0|0"]
     assert rec["status"] == "planning_failed" and not rec["success"] and s["mean"] == 0.0
+
+
+def test_exact_demos_do_not_depend_on_what_their_process_ran_before(tmp_path):
+    """The default ``exact=True``: a dataset and its fingerprint (which names the runs trained on it,
+    and the run records that carry a campaign across machines) are the same for any split of its
+    demos over workers. Without it this demo's keyframes move by 0.4 mm after the two before it."""
+    from spatialactor_core.sim.demos import generate_demos
+
+    task = "SA-StackColorCube-v1"
+    generate_demos(task, 2, tmp_path / "after", variations=[0, 1], progress=False)  # v00 i0, i1, then v01 i0
+    generate_demos(task, 1, tmp_path / "alone", variations=[1], progress=False)
+    first, second = (next((tmp_path / r / "episodes" / task).glob("v01_i0000_*")) for r in ("after", "alone"))
+    assert first.name == second.name
+
+    def meta(ep: Path) -> dict:
+        return {k: v for k, v in json.loads((ep / "meta.json").read_text()).items() if k != "seconds"}
+
+    assert meta(first) == meta(second)
+    assert hashlib.sha256((first / "keyframes.h5").read_bytes()).digest() == hashlib.sha256(
+        (second / "keyframes.h5").read_bytes()).digest()
 
 
 def test_demos_keyframes_resume_and_dataset(tmp_path):

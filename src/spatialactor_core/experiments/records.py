@@ -40,9 +40,15 @@ def code_commit() -> str | None:
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
+WEIGHT_FILES = (".safetensors", ".bin", ".pt", ".pth", ".ckpt")
+"""What :func:`weights_digests` hashes: the weight files at the top of a weights directory, not its
+cards, readmes or the caches and training state a pre-training run leaves beside them (which carry
+timings and differ from machine to machine for the same weights)."""
+
+
 def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
-    """``{weights name: sha256 over its files}`` of every ``weights`` reference in a pipeline config
-    dump that resolves to a local directory (random-init components have none)."""
+    """``{weights name: sha256 over its weight files}`` of every ``weights`` reference in a pipeline
+    config dump that resolves to a local directory (random-init components have none)."""
     from ..config.base import WeightsRef
     from ..errors import WeightsError
 
@@ -64,12 +70,12 @@ def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
     out = {}
     for name, ref in sorted(refs.items()):
         try:
-            root = catalog.resolve_weights(ref)
+            root = Path(catalog.resolve_weights(ref))
         except WeightsError:
             continue
         digest = hashlib.sha256()
-        for f in sorted(p for p in Path(root).rglob("*") if p.is_file()):
-            digest.update(f.relative_to(root).as_posix().encode())
+        for f in sorted(p for p in root.iterdir() if p.is_file() and p.name.endswith(WEIGHT_FILES)):
+            digest.update(f.name.encode())
             digest.update(f.read_bytes())
         out[name] = digest.hexdigest()
     return out
@@ -111,7 +117,9 @@ class RunRecords:
         payload = {**json.loads(Path(results).read_text()), "provenance": _stamped(provenance)}
         return self._write(self._path(run, f"eval-{noise}-{eval_hash[:8]}"), payload)
 
-    def save_offline(self, run: str, noise: str, heldout: str, errors: dict[str, Any], provenance: dict[str, Any]) -> Path:
+    def save_offline(
+        self, run: str, noise: str, heldout: str, errors: dict[str, Any], provenance: dict[str, Any]
+    ) -> Path:
         """Record held-out keyframe errors (atomically); the machine-local cache key is dropped."""
         payload = {**{k: v for k, v in errors.items() if k != "key"}, "provenance": _stamped(provenance)}
         return self._write(self._path(run, f"offline-{noise}-d{heldout[:8]}"), payload)
@@ -126,5 +134,5 @@ class RunRecords:
 def _stamped(provenance: dict[str, Any]) -> dict[str, Any]:
     from .report import machine
 
-    return {"commit": code_commit(), "machine": machine(),
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **provenance}  # fmt: skip
+    date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return {"commit": code_commit(), "machine": machine(), "date": date, **provenance}

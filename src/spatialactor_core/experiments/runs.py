@@ -77,7 +77,8 @@ def run_row(
 
     noises = noises or (resolved.config.eval.noise,)
     cfg = resolved.config
-    run = run_dir_for(runs_dir, resolved, KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views).fingerprint).name
+    training_data = KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views)
+    run = run_dir_for(runs_dir, resolved, training_data.fingerprint).name  # its directory here, its records' name
     heldout = KeyframeDataset(offline_data).fingerprint if offline_data is not None else None
     weights = weights_digests(catalog, cfg.pipeline.model_dump(mode="json")) if records is not None else {}
     evals: dict[str, dict[str, Any]] = {}
@@ -94,7 +95,9 @@ def run_row(
         result = train(catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri,
                        device=device)  # fmt: skip
         run_dir = str(result.run_dir)
-        provenance = {"run": run, "steps": result.steps, "weights": weights}
+        tail = [float(r["total"]) for r in result.losses[-50:]]
+        provenance = {"run": run, "steps": result.steps, "weights": weights,
+                      "final_loss": sum(tail) / len(tail) if tail else None}  # mean of the last 50 steps
         for noise in noises:
             if noise not in evals:
                 summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)
