@@ -149,6 +149,7 @@ scales:
   paper:
     preset: paper
     demos_per_variation: 25
+    min_demos_per_task: 100  # the paper's 100 per task, also for a task with fewer than 4 variations
     set: [data.suite=core]
 
 configs:
