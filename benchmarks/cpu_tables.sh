@@ -28,7 +28,8 @@ DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
 WEIGHTS=${WEIGHTS:-weights}
 LOGS=${LOGS:-$RUNS/logs}
-RECORDS=${RECORDS:-benchmarks/results/runs/cpu}
+RESULTS=${RESULTS:-benchmarks/results}
+RECORDS=${RECORDS:-$RESULTS/runs/cpu}
 TABLES=${TABLES:-ablation noise views}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
@@ -61,6 +62,7 @@ for seed in $SEEDS; do
   done
   done_seeds+=("$seed")
   for table in $TABLES; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --seeds "${done_seeds[@]}"
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
+      --seeds "${done_seeds[@]}"
   done
 done

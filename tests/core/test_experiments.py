@@ -285,6 +285,7 @@ def test_run_records_are_reused_only_for_the_same_weights_and_name_a_corrupt_fil
     assert book.load_eval("run-a", "none", "fedcba987654", {"expert": "aa"}) is None  # another eval protocol
     book.save_offline("run-a", "none", "d" * 16, {"key": {"data": "/local/path"}, "trans_cm": 2.5}, {"weights": {}})
     offline = book.load_offline("run-a", "none", "d" * 16, {})
+    assert (tmp_path / "records" / "run-a" / "offline-none-rdddddddd.json").is_file()
     assert offline["trans_cm"] == 2.5 and "key" not in offline  # the machine-local cache key is not recorded
     path.write_text("{ not json")
     with pytest.raises(ConfigError, match="eval-none-01234567.json: not a readable run record"):

@@ -64,10 +64,12 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     recorded = [a if a != str(tmp_path / "results") else str(tmp_path / "recorded") for a in common]
     assert main([*recorded, "--records", str(tmp_path / "records")]) == 0
     files = sorted(p.relative_to(tmp_path / "records").as_posix() for p in (tmp_path / "records").rglob("*.json"))
-    # 2 runs x (2 evaluations + 2 keyframe-error files), named by their runs
-    assert len(files) == 8 and all(f.split("/")[0] in {r.name for r in runs} for f in files)
+    # 2 runs x (2 evaluations + 2 keyframe-error files), named by entry, config hash and demo recipe
+    names = {f.split("/")[0] for f in files}
+    assert len(files) == 8 and len(names) == 2 and all(n.startswith("rvt2-baseline-") and "-r" in n for n in names)
     record = json.loads(next((tmp_path / "records").rglob("eval-none-*.json")).read_text())
     assert record["provenance"]["steps"] == 2 and "machine" in record["provenance"] and len(record["episodes"]) == 1
+    assert record["provenance"]["run_dir"] in {r.name for r in runs}
     for r in runs:
         shutil.rmtree(r)
     fresh = [a if a != str(tmp_path / "results") else str(tmp_path / "fresh") for a in common]

@@ -129,6 +129,20 @@ class KeyframeDataset(Dataset):
         blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
+    @property
+    def recipe(self) -> str:
+        """16 hex digits naming the selected demos by how they were made, not by their numbers: the
+        manifest's generation fields and, per episode, its task, variation, slot, seed and keyframe
+        count. Equal recipes are the same demos up to the floating-point results of the machine that
+        simulated and rendered them; run records (``experiments.records``) are keyed by it, so that
+        a campaign carries from one machine to another, while a run directory keeps the exact
+        :attr:`fingerprint`."""
+        manifest = _read_manifest(self.root)
+        generation = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        episodes = [[meta["task"], ep.name, int(meta["num_keyframes"])] for ep, meta in self._episodes]
+        blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
     @classmethod
     def for_data(cls, root: str | Path, data: Any, views: Sequence[str] | None = None) -> KeyframeDataset:
         """The keyframes a :class:`~spatialactor_core.config.experiment.DataConfig` selects from ``root``:

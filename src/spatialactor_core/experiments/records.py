@@ -3,12 +3,13 @@
 A cpu-scale table is tens of runs of tens of minutes: more than one machine's life. Checkpoints do
 not belong in git, but a table needs only each run's evaluations (every episode's outcome) and its
 held-out keyframe errors. :class:`RunRecords` keeps those, with where and from which commit they
-came, in a directory of json files (``<root>/<run dir name>/``), and ``reproduce --records DIR``
-re-uses a recorded evaluation instead of training and evaluating the run again. A record is
-re-used only for the same run (entry, config hash and training-data fingerprint: the run
-directory's name), the same evaluation protocol (its hash) and noise level, the same held-out
-demos (their fingerprint) and the same pretrained weights (the sha256 of every weights file the
-config resolves); anything else is trained and evaluated afresh.
+came, in a directory of json files (``<root>/<entry>-<config hash>-r<demo recipe>/``), and
+``reproduce --records DIR`` re-uses a recorded evaluation instead of training and evaluating the
+run again. A record is re-used only for the same run (entry, config hash, and the training demos'
+:attr:`~spatialactor_core.data.dataset.KeyframeDataset.recipe`: which demos, by seed, not the
+floating-point results of the machine that simulated them), the same evaluation protocol (its
+hash) and noise level, the same held-out demos (their recipe) and the same pretrained weights (the
+sha256 of the weight files the config resolves); anything else is trained and evaluated afresh.
 """
 
 from __future__ import annotations
@@ -84,9 +85,10 @@ def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
 @dataclass(frozen=True)
 class RunRecords:
     """A directory of run records: ``<root>/<run>/eval-<noise>-<eval hash>.json`` (the evaluation's
-    ``results.json``: config, every episode, summary) and ``<root>/<run>/offline-<noise>-d<held-out
-    fingerprint>.json`` (keyframe errors), each with a ``provenance`` block: the code commit, the
-    machine, the date, the training steps and the pretrained weights' digests."""
+    ``results.json``: config, every episode, summary) and ``<root>/<run>/offline-<noise>-r<held-out
+    recipe>.json`` (keyframe errors), each with a ``provenance`` block: the code commit, the
+    machine, the date, the run directory it was measured in, the training steps, the final loss and
+    the pretrained weights' digests."""
 
     root: Path
 
@@ -109,8 +111,8 @@ class RunRecords:
         return self._load(self._path(run, f"eval-{noise}-{eval_hash[:8]}"), weights)
 
     def load_offline(self, run: str, noise: str, heldout: str, weights: dict[str, str]) -> dict[str, Any] | None:
-        """The recorded held-out keyframe errors (``heldout``: the held-out demos' fingerprint), or None."""
-        return self._load(self._path(run, f"offline-{noise}-d{heldout[:8]}"), weights)
+        """The recorded held-out keyframe errors (``heldout``: the held-out demos' recipe), or None."""
+        return self._load(self._path(run, f"offline-{noise}-r{heldout[:8]}"), weights)
 
     def save_eval(self, run: str, noise: str, eval_hash: str, results: Path, provenance: dict[str, Any]) -> Path:
         """Record an evaluation from its ``results.json`` (atomically)."""
@@ -122,7 +124,7 @@ class RunRecords:
     ) -> Path:
         """Record held-out keyframe errors (atomically); the machine-local cache key is dropped."""
         payload = {**{k: v for k, v in errors.items() if k != "key"}, "provenance": _stamped(provenance)}
-        return self._write(self._path(run, f"offline-{noise}-d{heldout[:8]}"), payload)
+        return self._write(self._path(run, f"offline-{noise}-r{heldout[:8]}"), payload)
 
     @staticmethod
     def _write(path: Path, payload: dict[str, Any]) -> Path:

@@ -73,13 +73,13 @@ def run_row(
     from ..data.dataset import KeyframeDataset
     from ..offline import offline_eval_run
     from ..tracking import Tracker, default_tracking_uri
-    from ..training.trainer import run_dir_for, train
+    from ..training.trainer import train
 
     noises = noises or (resolved.config.eval.noise,)
     cfg = resolved.config
     training_data = KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views)
-    run = run_dir_for(runs_dir, resolved, training_data.fingerprint).name  # its directory here, its records' name
-    heldout = KeyframeDataset(offline_data).fingerprint if offline_data is not None else None
+    run = f"{resolved.name}-{resolved.hash}-r{training_data.recipe[:8]}"  # its records' name, on any machine
+    heldout = KeyframeDataset(offline_data).recipe if offline_data is not None else None
     weights = weights_digests(catalog, cfg.pipeline.model_dump(mode="json")) if records is not None else {}
     evals: dict[str, dict[str, Any]] = {}
     errors: dict[str, dict[str, Any]] = {}
@@ -96,7 +96,7 @@ def run_row(
                        device=device)  # fmt: skip
         run_dir = str(result.run_dir)
         tail = [float(r["total"]) for r in result.losses[-50:]]
-        provenance = {"run": run, "steps": result.steps, "weights": weights,
+        provenance = {"run_dir": result.run_dir.name, "steps": result.steps, "weights": weights,
                       "final_loss": sum(tail) / len(tail) if tail else None}  # mean of the last 50 steps
         for noise in noises:
             if noise not in evals:
