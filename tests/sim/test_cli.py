@@ -34,3 +34,17 @@ def test_missing_checkpoint(capsys, tmp_path):
     args = _parser().parse_args(["eval", "--policy", str(tmp_path / "m.pt"), "--suite", "smoke"])
     assert args.func(args) == 2
     assert "m.pt" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("flags", "exact"), [([], True), (["--no-exact"], False)])
+def test_demos_are_exact_unless_asked_otherwise(flags, exact, monkeypatch, tmp_path, capsys):
+    seen = {}
+
+    def fake_generate(*args, **kwargs):
+        seen.update(kwargs)
+        return {"episodes": 0}
+
+    monkeypatch.setattr("spatialactor_core.sim.demos.generate_demos", fake_generate)
+    args = _parser().parse_args(["demos", "--suite", "smoke", "--per-variation", "1", "--out", str(tmp_path / "d"), *flags])
+    assert args.func(args) == 0
+    assert seen["exact"] is exact
