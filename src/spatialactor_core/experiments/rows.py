@@ -27,6 +27,8 @@ class RowResult:
     offline: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
     # the noise levels whose evaluation was re-used from run records (``experiments.records``), per run
     recorded: tuple[str, ...] = ()
+    # where those recorded evaluations were measured: "<commit> on <machine>", one per distinct pair
+    sources: tuple[str, ...] = ()
 
 
 def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises: tuple[str, ...]) -> list[RowResult]:
@@ -58,5 +60,6 @@ def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises
             run_dirs=tuple(r.run_dir for _, r in mine),
             episodes={n: sum(r.episodes.get(n, 0) for _, r in at[n]) for n in noises}, offline=offline,
             recorded=tuple(n for _, r in mine for n in r.recorded),
+            sources=tuple(sorted({src for _, r in mine for src in r.sources})),
         ))  # fmt: skip
     return out

@@ -128,7 +128,13 @@ def run_row(
         episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
         offline={n: {k: (float(e[k]), 0.0) for k in OFFLINE_METRICS} for n, e in errors.items()},
         recorded=tuple(n for n in noises if "provenance" in evals[n]),
+        sources=tuple(sorted({_source(e["provenance"]) for e in (*evals.values(), *errors.values()) if "provenance" in e})),
     )  # fmt: skip
+
+
+def _source(provenance: dict[str, Any]) -> str:
+    """``"<commit> on <machine>"`` of a run record."""
+    return f"{(provenance.get('commit') or 'unknown commit')[:12]} on {provenance.get('machine', 'an unknown machine')}"
 
 
 def run_ablation(catalog: Catalog, base: Resolved, ablated: Resolved, args: argparse.Namespace) -> int:

@@ -100,9 +100,10 @@ def reproduce_table(
     evaluations = sum(1 if job.noise is not None else len(noises) for job in jobs)
     reused = sum(len(r.recorded) for r in rows)
     if records is not None:
-        payload["records"] = {"dir": str(records), "evaluations": evaluations, "reused": reused}
+        sources = sorted({src for r in rows for src in r.sources})
+        payload["records"] = {"dir": str(records), "evaluations": evaluations, "reused": reused, "sources": sources}
         md += [f"Run records: `{records}` ({reused} of the {evaluations} evaluations re-used from it, the others run "
-               "here and recorded; each record names its commit and machine).", ""]  # fmt: skip
+               "here and recorded)" + (f"; recorded at {', '.join(sources)}." if sources else "."), ""]  # fmt: skip
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference
