@@ -13,7 +13,12 @@
 # generated exactly (`exact=True`), so a fresh clone's demos, and with them the runs' names, are
 # those the records were made on.
 #
-#   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=weights by default
+# The frozen depth expert of the SGM rows is committed (benchmarks/weights/spatialactor-expert-tiny,
+# 0.6 MB, made by the pretrain-expert command below): it saves every fresh machine ~40 CPU minutes
+# and keeps the records valid across CPUs whose floating point might give other weights. Delete it
+# (or pass another WEIGHTS) and the script pre-trains it again.
+#
+#   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=benchmarks/weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
 #   SEEDS="0" bash benchmarks/cpu_tables.sh         # the first seed of every table (interim tables)
 set -euo pipefail
@@ -26,7 +31,7 @@ PYTHONPATH="$PWD/src:$PWD/src/plugins:$(printf '%s:' "$PWD"/plugins/*/src)${PYTH
 export PYTHONPATH
 DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
-WEIGHTS=${WEIGHTS:-weights}
+WEIGHTS=${WEIGHTS:-benchmarks/weights}
 LOGS=${LOGS:-$RUNS/logs}
 RESULTS=${RESULTS:-benchmarks/results}
 RECORDS=${RECORDS:-$RESULTS/runs/cpu}
