@@ -120,14 +120,18 @@ class KeyframeDataset(Dataset):
         generation fields (format, seed0, camera_rig, exact) and, per episode, its ``meta.json``
         (id, task, variation, seed, keyframes; timing left out) and the size of its
         ``keyframes.h5``. Cheap: no h5 bytes are read, and the dataset's path is not part of it."""
-        manifest = _read_manifest(self.root)
-        generation = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        generation = self._generation()
         episodes = [
             [{k: v for k, v in meta.items() if k != "seconds"}, (ep / "keyframes.h5").stat().st_size]
             for ep, meta in self._episodes
         ]
         blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def _generation(self) -> dict[str, Any]:
+        """The manifest's generation fields that both :attr:`fingerprint` and :attr:`recipe` cover."""
+        manifest = _read_manifest(self.root)
+        return {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
 
     @property
     def recipe(self) -> str:
@@ -137,8 +141,7 @@ class KeyframeDataset(Dataset):
         simulated and rendered them; run records (``experiments.records``) are keyed by it, so that
         a campaign carries from one machine to another, while a run directory keeps the exact
         :attr:`fingerprint`."""
-        manifest = _read_manifest(self.root)
-        generation = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        generation = self._generation()
         episodes = [[meta["task"], ep.name, int(meta["num_keyframes"])] for ep, meta in self._episodes]
         blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
