@@ -69,9 +69,13 @@ def main() -> int:
 
     obs, _ = collate([datasets["in memory (after)"][i] for i in range(args.batch_size)])
     rgb = obs.rgb.flatten(0, 1)
-    parts: dict[str, list[float]] = {"depth expert (frozen, forward)": [], "text encoder (forward)": []}
+    parts: dict[str, list[float]] = {"depth expert (frozen, forward)": [], "text encoder (forward)": [],
+                                     "observation checks (Observation.validated)": []}  # fmt: skip
     with torch.no_grad():
         for _ in range(args.repeats):
+            t = time.perf_counter()
+            obs.validated()
+            parts["observation checks (Observation.validated)"].append(time.perf_counter() - t)
             t0 = time.perf_counter()
             if policy.depth_expert is not None:
                 policy.depth_expert(rgb)

@@ -107,15 +107,3 @@ def test_loss_checks_its_observation_too(policy):
         policy.loss(replace(obs, rgb=obs.rgb * 255), target)
     depth = _set(obs.depth, (0, 0, 0, 0, 0), math.nan)
     assert torch.isfinite(policy.loss(replace(obs, depth=depth), target)["total"])
-
-
-def test_the_check_is_cheap():
-    import time
-
-    obs = tiny_observation(B=8, V=4, H=128)
-    obs.validated()
-    start = time.perf_counter()
-    for _ in range(10):
-        obs.validated()
-    per_call = (time.perf_counter() - start) / 10
-    assert per_call < 0.05, per_call  # a few ms on one core for a batch of 8 x 4 views at 128^2

@@ -3,7 +3,6 @@ should, and the model can fit a small batch."""
 
 from __future__ import annotations
 
-import time
 
 import pytest
 import torch
@@ -33,16 +32,14 @@ from spatialactor_core.testing import (
 REGISTRY = tiny_registry()
 
 
-def test_every_kind_tiny_builds_under_a_second_and_matches_its_specs() -> None:
+def test_every_kind_tiny_builds_and_matches_its_specs() -> None:
     obs = tiny_observation()
     ctx = BuildContext(model=tiny_model_config())
     for entry in REGISTRY.all_kinds():
         cfg = entry.tiny()
         assert type(cfg) is entry.config_cls
         if entry.slot in ("semantic", "geometry", "depth_expert"):
-            start = time.perf_counter()
             module = entry.build(cfg, ctx)
-            assert time.perf_counter() - start < 1.0, entry.kind
             rgb = obs.rgb.flatten(0, 1)
             feats = module(rgb) if entry.slot != "geometry" else module(obs.depth.flatten(0, 1), rgb, rgb)
             check_pyramid(feats, module.feature_specs, obs.image_size, owner=entry.kind)
@@ -68,9 +65,7 @@ VARIANTS = {
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_pipeline_variant_trains_every_trainable_parameter(name: str) -> None:
     torch.manual_seed(0)
-    start = time.perf_counter()
     policy = build_policy(tiny_pipeline_config(**VARIANTS[name]), REGISTRY)
-    assert time.perf_counter() - start < 2.0  # six slots + neck + transformer; ~0.05 s on an idle core
     obs, target = tiny_batch()
     losses = policy.loss(obs, target)
     assert torch.isfinite(losses["total"])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -68,15 +67,13 @@ def test_registered_kinds() -> None:
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
-def test_tiny_builds_fast_and_matches_specs(kind: str) -> None:
+def test_tiny_builds_small_and_matches_specs(kind: str) -> None:
     entry_cls, build = KINDS[kind]
     registry = ComponentRegistry()
     plugin.spatialactor_register_components(registry.scoped("depth_anything"))
     tiny = registry.entry("depth_expert", kind).tiny()
-    build(tiny, make_ctx())  # warm imports
-    start = time.perf_counter()
     expert = build(tiny, make_ctx())
-    assert time.perf_counter() - start < 1.0
+    assert sum(p.numel() for p in expert.parameters()) < 1_000_000  # under a million, not the ~25 M of Depth-Anything-V2-Small
     assert isinstance(expert, DepthExpert) and expert.frozen
     feats = expert(torch.rand(2, 3, 128, 128))
     check_pyramid(feats, expert.feature_specs, (128, 128), owner=kind)

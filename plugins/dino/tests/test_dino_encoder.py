@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -49,11 +48,9 @@ def test_registered_kind() -> None:
     assert plugin.tiny().resolved_text_arch == "tiny"
 
 
-def test_tiny_builds_fast_and_matches_specs() -> None:
-    plugin.build(plugin.tiny(), make_ctx())  # warm imports
-    start = time.perf_counter()
+def test_tiny_builds_small_and_matches_specs() -> None:
     enc = plugin.build(plugin.tiny(), make_ctx())
-    assert time.perf_counter() - start < 1.0
+    assert sum(p.numel() for p in enc.parameters()) < 5_000_000  # a few million, not DINOv2's ~86 M
     assert isinstance(enc, SemanticEncoder)
     feats = enc(torch.rand(2, 3, 128, 128))
     check_pyramid(feats, enc.feature_specs, (128, 128), owner="dino tiny")
