@@ -32,9 +32,14 @@ def run_quickstart(
     episodes: int = 20,
     seeds: tuple[int, ...] = (0,),
     workers: int = 2,
+    sets: tuple[str, ...] = (),
     catalog: Catalog | None = None,
 ) -> dict[str, Any]:
-    """Run demos -> train -> evaluate (learned and random); return the summary table rows."""
+    """Run demos -> train -> evaluate (learned and random); return the summary table rows.
+
+    ``sets`` are ``path=value`` overrides of the entry's config (``--set``), applied after the
+    quickstart's own; the demos are rendered with the resolved model's cameras and image size.
+    """
     from .policy_io import LearnedPolicy, camera_rig_of
     from .sim.demos import generate_demos
     from .sim.evaluate import checkpoint_identity, evaluate
@@ -44,10 +49,12 @@ def run_quickstart(
 
     cat = catalog or Catalog.discover()
     out = Path(out)
-    resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers)
+    resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers, sets)
+    model = resolved.config.pipeline.model
+    rig = {"views": list(model.views), "width": model.image_size, "height": model.image_size}
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
-    demos = generate_demos(suite, per_variation, out / "demos", workers=workers)
+    demos = generate_demos(suite, per_variation, out / "demos", workers=workers, camera_rig=rig)
     print(f"      {demos['episodes']} episodes on disk ({demos['failed_attempts']} failed attempts this run)")
 
     print(f"[2/3] training {ENTRY} (preset tiny, {resolved.hash}) for {steps} steps")
@@ -86,7 +93,7 @@ def run_quickstart(
 
 def _checked_arguments(
     cat: Catalog, out: Path, suite: str, per_variation: int, steps: int, episodes: int, seeds: tuple[int, ...],
-    workers: int,
+    workers: int, extra_sets: tuple[str, ...] = (),
 ) -> Any:
     """Every argument checked, and the training config resolved, before any demo is generated.
 
@@ -115,7 +122,7 @@ def _checked_arguments(
     warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
     sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.warmup_steps={warmup}",
             f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}", f"eval.episodes={episodes}",
-            f"eval.seeds={list(seeds)}"]  # fmt: skip
+            f"eval.seeds={list(seeds)}", *extra_sets]  # fmt: skip
     return cat.resolve(ENTRY, preset="tiny", sets=sets)
 
 
@@ -155,7 +162,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     try:
         run_quickstart(
             args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps, episodes=args.episodes,
-            seeds=tuple(args.seeds), workers=args.workers, catalog=catalog_from_args(args),
+            seeds=tuple(args.seeds), workers=args.workers, sets=tuple(args.set), catalog=catalog_from_args(args),
         )  # fmt: skip
     except ValueError as exc:
         raise ConfigError(f"quickstart: {exc}") from None
@@ -172,4 +179,6 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=20, help="Evaluation episodes per task and seed.")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="Evaluation seeds.")
     p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                   help="Override a config field of the trained entry (repeatable), e.g. model.token_stride=16.")
     p.set_defaults(func=cmd_quickstart)

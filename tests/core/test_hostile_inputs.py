@@ -302,6 +302,19 @@ def test_quickstart_checks_its_arguments_before_generating_demos(tmp_path, monke
     assert not (tmp_path / "qs").exists()
 
 
+def test_quickstart_set_names_the_unknown_field_before_generating_demos(tmp_path, monkeypatch, capsys):
+    import spatialactor_core.sim.demos as demos
+
+    def no_demos(*args, **kwargs):
+        raise AssertionError("demos were generated before the --set overrides were checked")
+
+    monkeypatch.setattr(demos, "generate_demos", no_demos)
+    assert main(["quickstart", "--out", str(tmp_path / "qs"), "--set", "model.nope=1"]) == 2
+    err = one_line(capsys.readouterr().err)
+    assert err.startswith("error: ") and "pipeline.model.nope: unknown field" in err
+    assert not (tmp_path / "qs").exists()
+
+
 # -- plugins -------------------------------------------------------------------------------------
 
 RAISING_REGISTER = GOOD_PLUGIN.replace(
