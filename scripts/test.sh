@@ -10,7 +10,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 MLFLOW_DISABLE_TELEMETRY=true
+# (nproc counts OMP_NUM_THREADS as the core count: read the cores without it)
+cores=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
-cores=$(nproc)
 workers=${SPATIALACTOR_TEST_WORKERS:-$((cores < 4 ? cores : 4))}
 exec .venv/bin/python -m pytest -m "not slow and not gpu" -n "$workers" --dist loadfile "$@"
