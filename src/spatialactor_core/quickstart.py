@@ -51,6 +51,7 @@ def run_quickstart(
     out = Path(out)
     resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers, sets)
     model = resolved.config.pipeline.model
+    # views as a list, not camera_rig_of's tuple: a re-run compares the rig with the demos' manifest json
     rig = {"views": list(model.views), "width": model.image_size, "height": model.image_size}
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")

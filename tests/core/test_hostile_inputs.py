@@ -278,6 +278,17 @@ def test_read_only_outputs_are_refused_before_any_work(tmp_path, read_only, caps
 # -- quickstart ----------------------------------------------------------------------------------
 
 
+@pytest.fixture
+def no_demos(monkeypatch):
+    """Generating a demo fails the test: the quickstart must refuse its arguments first."""
+    import spatialactor_core.sim.demos as demos
+
+    def generate_demos(*args, **kwargs):
+        raise AssertionError("demos were generated before the arguments were checked")
+
+    monkeypatch.setattr(demos, "generate_demos", generate_demos)
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
@@ -287,13 +298,7 @@ def test_read_only_outputs_are_refused_before_any_work(tmp_path, read_only, caps
         (["--out", "{file}"], "error: quickstart --out {file} is a file, not a directory"),
     ],
 )
-def test_quickstart_checks_its_arguments_before_generating_demos(tmp_path, monkeypatch, capsys, extra, message):
-    import spatialactor_core.sim.demos as demos
-
-    def no_demos(*args, **kwargs):
-        raise AssertionError("demos were generated before the arguments were checked")
-
-    monkeypatch.setattr(demos, "generate_demos", no_demos)
+def test_quickstart_checks_its_arguments_before_generating_demos(tmp_path, no_demos, capsys, extra, message):
     file = tmp_path / "file"
     file.write_text("x")
     argv = ["quickstart", "--out", str(tmp_path / "qs"), *[a.format(file=file) for a in extra]]
@@ -302,13 +307,7 @@ def test_quickstart_checks_its_arguments_before_generating_demos(tmp_path, monke
     assert not (tmp_path / "qs").exists()
 
 
-def test_quickstart_set_names_the_unknown_field_before_generating_demos(tmp_path, monkeypatch, capsys):
-    import spatialactor_core.sim.demos as demos
-
-    def no_demos(*args, **kwargs):
-        raise AssertionError("demos were generated before the --set overrides were checked")
-
-    monkeypatch.setattr(demos, "generate_demos", no_demos)
+def test_quickstart_set_names_the_unknown_field_before_generating_demos(tmp_path, no_demos, capsys):
     assert main(["quickstart", "--out", str(tmp_path / "qs"), "--set", "model.nope=1"]) == 2
     err = one_line(capsys.readouterr().err)
     assert err.startswith("error: ") and "pipeline.model.nope: unknown field" in err

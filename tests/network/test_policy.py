@@ -1,8 +1,7 @@
-"""The tiny SpatialActor policy: every built-in kind builds fast and runs, gradients go where they
+"""The tiny SpatialActor policy: every built-in kind builds and runs, gradients go where they
 should, and the model can fit a small batch."""
 
 from __future__ import annotations
-
 
 import pytest
 import torch
