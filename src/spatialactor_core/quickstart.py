@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +46,6 @@ def run_quickstart(
     from .policy_io import LearnedPolicy, camera_rig_of
     from .sim.demos import generate_demos
     from .sim.evaluate import checkpoint_identity, evaluate
-    from .sim.policies import RandomPolicy
     from .tracking import Tracker, default_tracking_uri
     from .training.trainer import train
 
@@ -51,7 +53,7 @@ def run_quickstart(
     out = Path(out)
     resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers, sets)
     model = resolved.config.pipeline.model
-    # views as a list, not camera_rig_of's tuple: a re-run compares the rig with the demos' manifest json
+    # the demos are rendered with the cameras and size the model is trained on
     rig = {"views": list(model.views), "width": model.image_size, "height": model.image_size}
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
@@ -67,14 +69,15 @@ def run_quickstart(
     def learned() -> LearnedPolicy:
         return LearnedPolicy.load(result.checkpoint, cat, device="cpu")
 
-    summaries = {
-        "spatialactor (tiny, trained)": evaluate(learned, suite, episodes, seeds, out_dir=out / "eval" / "learned",
-                                                 policy_name=f"checkpoint:{result.checkpoint}", videos=1,
-                                                 policy_id=checkpoint_identity(result.checkpoint),
-                                                 camera_rig=camera_rig_of(result.checkpoint)),
-        "random": evaluate(lambda: RandomPolicy(seed=0), suite, episodes, seeds, out_dir=out / "eval" / "random",
-                           policy_name="random"),
-    }  # fmt: skip
+    # the random policy's episodes run in a second process meanwhile (each evaluation is serial, so
+    # its episodes are those of a run alone)
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        baseline = pool.submit(_evaluate_random, suite, episodes, seeds, out / "eval" / "random")
+        trained = evaluate(learned, suite, episodes, seeds, out_dir=out / "eval" / "learned",
+                           policy_name=f"checkpoint:{result.checkpoint}", videos=1,
+                           policy_id=checkpoint_identity(result.checkpoint),
+                           camera_rig=camera_rig_of(result.checkpoint))  # fmt: skip
+        summaries = {"spatialactor (tiny, trained)": trained, "random": baseline.result()}
     table = _table(summaries)
     (out / "results.md").write_text(table + "\n")
     (out / "results.json").write_text(json.dumps(summaries, indent=2, sort_keys=True))
@@ -120,11 +123,27 @@ def _checked_arguments(
         require_tasks(task_ids, suite)
     except ValueError as exc:
         raise ConfigError(f"quickstart: {exc}") from None
+    from .sim.tasks import TASKS
+
     warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
-    sets = [f"data.suite={suite}", f"train.steps={steps}", f"train.warmup_steps={warmup}",
-            f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}", f"eval.episodes={episodes}",
-            f"eval.seeds={list(seeds)}", *extra_sets]  # fmt: skip
+    # train on every demo generated (the preset's demos_per_task would drop some of them)
+    per_task = per_variation * max(TASKS[t].NUM_VARIATIONS for t in task_ids)
+    sets = [f"data.suite={suite}", f"data.demos_per_task={per_task}", f"train.steps={steps}",
+            f"train.warmup_steps={warmup}", f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}",
+            f"eval.episodes={episodes}", f"eval.seeds={list(seeds)}", *extra_sets]  # fmt: skip
     return cat.resolve(ENTRY, preset="tiny", sets=sets)
+
+
+def _evaluate_random(suite: str, episodes: int, seeds: tuple[int, ...], out: Path) -> dict[str, Any]:
+    """The random policy's evaluation (run in a worker process, single-threaded, without a progress bar)."""
+    import torch
+
+    from .sim.evaluate import evaluate
+    from .sim.policies import RandomPolicy
+
+    torch.set_num_threads(1)
+    return evaluate(partial(RandomPolicy, seed=0), suite, episodes, seeds, out_dir=out, policy_name="random",
+                    progress=False)  # fmt: skip
 
 
 def _slug(text: str) -> str:

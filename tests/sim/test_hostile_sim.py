@@ -150,3 +150,19 @@ def test_corrupt_manifest_results_and_meta_are_named_and_kept(tmp_path, capsys):
     assert _one_line(capsys.readouterr().err).startswith(f"error: {out / 'results.json'} is corrupt or truncated")
     assert (out / "results.json").read_bytes() == b""
     assert os.listdir(out) == ["results.json"]
+
+
+def test_trace_refuses_what_it_cannot_trace_naming_the_file(tmp_path, capsys):
+    assert _run(["trace", str(tmp_path / "nowhere")]) == 2
+    assert "no evaluation results here" in _one_line(capsys.readouterr().err)
+    old = tmp_path / "old"
+    old.mkdir()
+    record = {"task": TASK, "seed": 0, "episode": 0, "env_seed": 10000000, "variation": 0, "success": False,
+              "status": "planning_failed"}  # fmt: skip
+    (old / "results.json").write_text(json.dumps({"config": {}, "episodes": {f"{TASK}|0|0": record}}))
+    assert _run(["trace", str(old)]) == 2
+    err = _one_line(capsys.readouterr().err)
+    assert str(old / "results.json") in err and "without recorded keyframes" in err
+    assert _run(["trace", str(old), "--limit", "0"]) == 2
+    assert "--limit" in _one_line(capsys.readouterr().err)
+    assert sorted(os.listdir(old)) == ["results.json"]  # nothing written

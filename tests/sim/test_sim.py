@@ -149,6 +149,19 @@ def test_oracle_success_and_resume(tmp_path):
     s = evaluate(_Unreachable, TASK, episodes=1, seeds=[0], out_dir=bad, policy_name="unreachable", progress=False)
     rec = json.loads((bad / "results.json").read_text())["episodes"][f"{TASK}|0|0"]
     assert rec["status"] == "planning_failed" and not rec["success"] and s["mean"] == 0.0
+    assert [a["status"] for a in rec["actions"]] == ["planning_failed"] and rec["actions"][0]["xyz"] == [3.0, 0.0, 0.5]
+
+    # trace: the oracle's episodes follow the re-planned demos exactly; the unreachable one left at once
+    from spatialactor_core.cli import main
+
+    assert main(["trace", str(out)]) == 0
+    trace = json.loads((out / "trace.json").read_text())
+    assert [(t["success"], t["left_at"]) for t in trace["episodes"]] == [(True, None), (True, None)]
+    # the same scenes to within ~1 cm: a reset's state depends slightly on what its env ran before
+    assert all(r["translation_cm"] < 1.5 and r["rotation_deg"] < 5 for t in trace["episodes"] for r in t["keyframes"])
+    assert main(["trace", str(bad)]) == 0
+    assert json.loads((bad / "trace.json").read_text())["summary"][TASK]["failures_left_at"] == {"k0 translation": 1}
+    assert "k0 translation: 1" in (bad / "trace.md").read_text()
 
 
 def test_exact_demos_do_not_depend_on_what_their_process_ran_before(tmp_path):

@@ -1,4 +1,4 @@
-"""``spatialactor demos`` and ``spatialactor eval``: argparse subcommands of the simulation.
+"""``spatialactor demos``, ``eval`` and ``trace``: argparse subcommands of the simulation.
 
 Both are added through the ``spatialactor_add_commands`` hook, like any plugin's commands; each
 handler returns an exit code and turns bad input into a one-line error naming the field or file.
@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import SpatialActorError
 from ..hookspecs import hookimpl
 
-__all__ = ["cmd_demos", "cmd_eval", "default_eval_dir", "spatialactor_add_commands"]
+__all__ = ["cmd_demos", "cmd_eval", "cmd_trace", "default_eval_dir", "spatialactor_add_commands"]
 
 NOISE_CHOICES = ("light", "middle", "heavy", "holes", "flying_pixels", "depth_gaussian")
 PERTURB_CHOICES = ("mo_size", "ro_size", "camera_pose")
@@ -126,9 +126,31 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_trace(args: argparse.Namespace) -> int:
+    """Handler of ``spatialactor trace``: writes ``trace.json`` and ``trace.md`` beside the results."""
+    if args.limit is not None and args.limit < 1:
+        return _error(f"--limit must be >= 1, got {args.limit}")
+    if args.translation_tolerance <= 0 or args.rotation_tolerance <= 0:
+        return _error("--translation-tolerance and --rotation-tolerance must be > 0")
+    from .episode_store import atomic_write_json
+    from .trace import trace_evaluation, trace_markdown
+
+    try:
+        trace = trace_evaluation(args.results, translation_tolerance=args.translation_tolerance / 100,
+                                 rotation_tolerance_deg=args.rotation_tolerance, limit=args.limit)  # fmt: skip
+    except (ValueError, SpatialActorError) as e:
+        return _error(str(e))
+    out = Path(args.results)
+    atomic_write_json(out / "trace.json", trace)
+    (out / "trace.md").write_text(trace_markdown(trace))
+    print((out / "trace.md").read_text())
+    print(f"per-episode comparison in {out / 'trace.json'}")
+    return 0
+
+
 @hookimpl
 def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``demos`` and ``eval``."""
+    """Add ``demos``, ``eval`` and ``trace``."""
     p = subparsers.add_parser(
         "demos",
         help="generate motion-planned keyframe demos for a task suite",
@@ -170,3 +192,18 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="torch device of a checkpoint policy (default cpu, as ablate and reproduce evaluate)")
     e.add_argument("--videos", type=int, default=0, help="mp4 videos of the first N episodes per task")
     e.set_defaults(func=cmd_eval)
+
+    t = subparsers.add_parser(
+        "trace",
+        help="compare an evaluation's episodes with the demonstrations of the same scenes",
+        description="Plan the motion-planning solution of every evaluated episode's scene again and compare "
+        "the executed keyframes with its keyframes: where and why failed episodes left the demonstration. "
+        "Writes trace.json and trace.md into the evaluation directory.",
+    )
+    t.add_argument("results", help="an evaluation directory (the --out of `spatialactor eval`)")
+    t.add_argument("--limit", type=int, default=None, help="trace only the first N episodes")
+    t.add_argument("--translation-tolerance", type=float, default=5.0,
+                   help="cm from the demo's keyframe beyond which an episode has left it (default 5)")
+    t.add_argument("--rotation-tolerance", type=float, default=45.0,
+                   help="degrees, modulo the gripper's half turn, beyond which it has left it (default 45)")
+    t.set_defaults(func=cmd_trace)

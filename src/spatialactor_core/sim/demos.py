@@ -349,8 +349,10 @@ def generate_demos(
     mpath = root / "manifest.json"
     if mpath.exists():
         old = store.read_json(mpath)
-        keys = ("seed0", "camera_rig", "exact")
-        if {k: old.get(k) for k in keys} != {k: manifest[k] for k in keys}:
+        keys = ("seed0", "exact")
+        if {k: old.get(k) for k in keys} != {k: manifest[k] for k in keys} or not _same_rig(
+            old.get("camera_rig"), camera_rig
+        ):
             raise ValueError(f"{mpath} was generated with a different config: {old}; use a new --out")
         manifest["tasks"] = sorted(set(old.get("tasks", [])) | set(task_ids))
         manifest["per_variation"] = max(per_variation, int(old.get("per_variation", 0)))
@@ -406,6 +408,18 @@ def generate_demos(
         "per_task": per_task,
         "seconds": time.perf_counter() - t0,
     }
+
+
+def _same_rig(a: dict | None, b: dict | None) -> bool:
+    """Whether two rig specs (None: the default rig) build the same cameras; lists and tuples alike."""
+    import dataclasses
+
+    from .cameras import CameraRig
+
+    def key(rig: dict | None) -> str:
+        return json.dumps(dataclasses.asdict(CameraRig.coerce(rig)), sort_keys=True)
+
+    return key(a) == key(b)
 
 
 def plan_keyframes(env, seed: int, variation: int | None) -> list:

@@ -6,7 +6,9 @@ reset with seed :func:`~spatialactor_core.seeds.episode_seed` ``(s, e)`` (disjoi
 optionally applies the evaluation depth noise, asks the policy for an action and executes it
 with :class:`~.executor.KeyframeExecutor` (at most ``max_keyframes``). An episode succeeds if the
 task's success holds at **any** env step (ManiSkill's ``success_once``); it ends at the first
-success, a planning failure or the keyframe limit.
+success, a planning failure or the keyframe limit. Every episode record keeps its executed
+keyframes (``actions``: pose, gripper and collision flags, and the executor's status), which
+``spatialactor trace`` compares with the demonstration of the same scene (:mod:`.trace`).
 
 Results go to ``<out_dir>/results.json``, rewritten atomically after every episode and keyed by
 ``task|seed|episode``: a killed evaluation resumes where it stopped, without duplicates, provided
@@ -119,6 +121,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
     policy_s, status, k = 0.0, "keyframe_limit", 0
     faces0 = getattr(policy, "on_faces", 0)
     gripper_open = True
+    actions: list[dict[str, Any]] = []
     if frames is not None:
         frames.append(env.unwrapped.render()[0].cpu().numpy())
     for k in range(max_keyframes):
@@ -131,6 +134,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
             action = policy.act(obs)
         policy_s += time.perf_counter() - tp
         res = executor.execute(action)
+        actions.append(_action_record(action, res))
         gripper_open = bool(action.gripper_open[0])
         if env.success_once:
             status = "success"
@@ -152,6 +156,19 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
         "seconds": time.perf_counter() - t0,
         "policy_seconds": policy_s,
         "predictions_on_box_faces": getattr(policy, "on_faces", 0) - faces0,
+        "actions": actions,
+    }
+
+
+def _action_record(action, res) -> dict[str, Any]:
+    """One executed keyframe as the episode record keeps it (robot-base frame, quaternion wxyz)."""
+    return {
+        "xyz": [round(float(x), 5) for x in action.xyz[0]],
+        "quat": [round(float(q), 5) for q in action.quat[0]],
+        "gripper_open": bool(action.gripper_open[0]),
+        "ignore_collision": bool(action.ignore_collision[0]),
+        "status": res.status,
+        "planner": res.planner,
     }
 
 
