@@ -30,7 +30,7 @@ def run_quickstart(
     out: Path,
     *,
     suite: str = "smoke",
-    per_variation: int = 16,
+    per_variation: int = 32,
     steps: int = 600,
     episodes: int = 20,
     seeds: tuple[int, ...] = (0,),
@@ -194,7 +194,7 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("quickstart", help="Demos -> train the tiny preset -> evaluate against random, on the CPU.")
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="Output directory (resumable).")
     p.add_argument("--suite", default="smoke", help="Task suite.")
-    p.add_argument("--per-variation", type=int, default=16, help="Demonstrations per task variation.")
+    p.add_argument("--per-variation", type=int, default=32, help="Demonstrations per task variation.")
     p.add_argument("--steps", type=int, default=600, help="Training steps.")
     p.add_argument("--episodes", type=int, default=20, help="Evaluation episodes per task and seed.")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="Evaluation seeds.")
