@@ -15,13 +15,17 @@ from .interfaces.types import Action, Observation
 from .pipeline import SpatialActorPolicy
 from .workspace import format_bounds, on_faces
 
-__all__ = ["LearnedPolicy", "camera_rig_of"]
+__all__ = ["LearnedPolicy", "camera_rig_for", "camera_rig_of"]
+
+
+def camera_rig_for(model: Any) -> dict[str, Any]:
+    """The camera rig a model config (``pipeline.model``) sees: its views and square image size."""
+    return {"views": model.views, "width": model.image_size, "height": model.image_size}
 
 
 def camera_rig_of(checkpoint: Path) -> dict[str, Any]:
     """The camera rig a checkpoint was trained with: its views and square image size."""
-    model = read_model_config(checkpoint)
-    return {"views": model.views, "width": model.image_size, "height": model.image_size}
+    return camera_rig_for(read_model_config(checkpoint))
 
 
 class LearnedPolicy:

@@ -43,7 +43,7 @@ def run_quickstart(
     ``sets`` are ``path=value`` overrides of the entry's config (``--set``), applied after the
     quickstart's own; the demos are rendered with the resolved model's cameras and image size.
     """
-    from .policy_io import LearnedPolicy, camera_rig_of
+    from .policy_io import LearnedPolicy, camera_rig_for, camera_rig_of
     from .sim.demos import generate_demos
     from .sim.evaluate import checkpoint_identity, evaluate
     from .tracking import Tracker, default_tracking_uri
@@ -52,9 +52,7 @@ def run_quickstart(
     cat = catalog or Catalog.discover()
     out = Path(out)
     resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers, sets)
-    model = resolved.config.pipeline.model
-    # the demos are rendered with the cameras and size the model is trained on
-    rig = {"views": list(model.views), "width": model.image_size, "height": model.image_size}
+    rig = camera_rig_for(resolved.config.pipeline.model)  # the demos are rendered as the model sees
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
     demos = generate_demos(suite, per_variation, out / "demos", workers=workers, camera_rig=rig)

@@ -142,8 +142,9 @@ def cmd_trace(args: argparse.Namespace) -> int:
         return _error(str(e))
     out = Path(args.results)
     atomic_write_json(out / "trace.json", trace)
-    (out / "trace.md").write_text(trace_markdown(trace))
-    print((out / "trace.md").read_text())
+    markdown = trace_markdown(trace)
+    (out / "trace.md").write_text(markdown)
+    print(markdown)
     print(f"per-episode comparison in {out / 'trace.json'}")
     return 0
 

@@ -106,15 +106,15 @@ def trace_evaluation(
     from tqdm import tqdm
 
     from .demos import make_env, plan_keyframes
-    from .episode_store import read_json
+    from .evaluate import _read_results
     from .recording import StepLog
 
     rpath = Path(results_dir) / "results.json"
     if not rpath.is_file():
         raise ValueError(f"{rpath}: no evaluation results here (run `spatialactor eval --out {results_dir}` first)")
-    results = read_json(rpath, "re-run the evaluation")
-    records = results.get("episodes")
-    if not isinstance(records, dict) or not records:
+    results = _read_results(rpath)
+    records = results["episodes"]
+    if not records:
         raise ValueError(f"{rpath}: no episodes recorded")
     items = list(records.items())[:limit]
     missing = [key for key, r in items if "actions" not in r]
@@ -123,7 +123,7 @@ def trace_evaluation(
             f"{rpath}: {len(missing)} episode(s) without recorded keyframes (e.g. {missing[0]!r}), written by an "
             "older version; evaluate again into a new --out to trace them"
         )
-    perturb = results.get("config", {}).get("perturb")
+    perturb = results["config"].get("perturb")
     kwargs = {} if perturb is None else {"perturb": perturb}
     envs: dict[str, Any] = {}
     traced = []
