@@ -167,3 +167,28 @@ def test_resnet_tower_loads_weights_and_taps_strided_levels(tmp_path: Path) -> N
     torch.save({"not": torch.zeros(1)}, tmp_path / "bad.pt")
     with pytest.raises(WeightsError, match=r"bad.pt as timm resnet50_clip"):
         timm_image_model("RN50", tmp_path / "bad.pt")
+
+
+def test_rn_tiny_is_the_clip_resnet_shrunk_at_strides_4_and_8(tmp_path: Path) -> None:
+    from safetensors.torch import save_file
+
+    from spatialactor_clip.model import timm_image_model
+
+    enc = plugin.build(ClipConfig(arch="RN-tiny"), make_ctx()).train()
+    assert {k: (s.channels, s.stride) for k, s in enc.feature_specs.items()} == {"stride4": (32, 4), "stride8": (64, 8)}
+    assert sum(p.numel() for p in enc.image.parameters()) < 100_000
+    assert enc.text_dim == 32  # the tiny text tower
+    rgb = torch.rand(2, 3, 64, 64)
+    feats = enc(rgb)
+    check_pyramid(feats, enc.feature_specs, (64, 64), owner="clip RN-tiny")
+    sum(f.mean() for f in feats.values()).backward()
+    assert [n for n, p in enc.image.named_parameters() if p.grad is None] == []
+
+    torch.manual_seed(1)
+    full = timm_image_model("RN-tiny").eval()
+    save_file({k: v.contiguous() for k, v in full.state_dict().items()}, tmp_path / "vision.safetensors")
+    with torch.no_grad():
+        torch.testing.assert_close(timm_image_model("RN-tiny", tmp_path / "vision.safetensors")(rgb), full(rgb))
+    save_file({"stem.conv1.conv.weight": torch.zeros(1)}, tmp_path / "bad.safetensors")
+    with pytest.raises(WeightsError, match=r"bad.safetensors as timm resnet50_clip shrunk to RN-tiny"):
+        timm_image_model("RN-tiny", tmp_path / "bad.safetensors")

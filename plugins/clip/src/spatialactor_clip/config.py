@@ -17,12 +17,12 @@ __all__ = [
     "check_layer_ids",
 ]
 
-ClipArch = Literal["ViT-B/16", "RN50", "RN101", "tiny"]
+ClipArch = Literal["ViT-B/16", "RN50", "RN101", "tiny", "RN-tiny"]
 
 CLIP_CONTEXT_LENGTH = 77
 """Positions of CLIP's text tower (every OpenAI CLIP model)."""
 
-NUM_LEVELS: dict[str, int] = {"ViT-B/16": 12, "tiny": 2, "RN50": 5, "RN101": 5}
+NUM_LEVELS: dict[str, int] = {"ViT-B/16": 12, "tiny": 2, "RN50": 5, "RN101": 5, "RN-tiny": 5}
 """Tappable levels per arch: transformer blocks for ViTs, timm feature levels (strides 2-32) for ResNets."""
 
 DEFAULT_LAYER_IDS: dict[str, tuple[int, ...]] = {
@@ -30,9 +30,10 @@ DEFAULT_LAYER_IDS: dict[str, tuple[int, ...]] = {
     "tiny": (0, 1),
     "RN50": (0, 1, 2, 3, 4),
     "RN101": (0, 1, 2, 3, 4),
+    "RN-tiny": (1, 2),
 }
 
-TEXT_WIDTH: dict[str, int] = {"ViT-B/16": 512, "RN50": 512, "RN101": 512, "tiny": 32}
+TEXT_WIDTH: dict[str, int] = {"ViT-B/16": 512, "RN50": 512, "RN101": 512, "tiny": 32, "RN-tiny": 32}
 """Width of the text tokens (the text transformer's hidden size, before CLIP's projection)."""
 
 
@@ -62,11 +63,15 @@ class ClipConfig(SemanticEncoderConfig):
     """
 
     kind: Literal["clip"] = "clip"
-    arch: ClipArch = Field("RN101", description="CLIP model: RN101 (reference code), RN50, ViT-B/16, or tiny (tests).")
+    arch: ClipArch = Field(
+        "RN101",
+        description="CLIP model: RN101 (reference code), RN50, ViT-B/16; for CPU training and tests tiny (a "
+        "2-block ViT, patch 16) or RN-tiny (the CLIP ResNet with one narrow block per stage, taps at strides 4, 8).",
+    )
     layer_ids: tuple[int, ...] | None = Field(
         None,
         description="Levels tapped as feature maps: ViT blocks (0-based) or ResNet feature levels 0..4; "
-        "None: the arch default (ViT-B/16 (3,5,7,9,11), RN (0,1,2,3,4), tiny (0,1)).",
+        "None: the arch default (ViT-B/16 (3,5,7,9,11), RN (0,1,2,3,4), tiny (0,1), RN-tiny (1,2)).",
     )
     max_length: PositiveInt | None = Field(
         None, le=CLIP_CONTEXT_LENGTH, description="Text tokens kept (padded/truncated); None: model.text_max_length."

@@ -42,7 +42,11 @@ __all__ = [
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
-_TIMM_NAMES: dict[str, str] = {"RN50": "resnet50_clip", "RN101": "resnet101_clip"}
+_TIMM_NAMES: dict[str, str] = {"RN50": "resnet50_clip", "RN101": "resnet101_clip", "RN-tiny": "resnet50_clip"}
+# RN-tiny: timm's CLIP ResNet-50 (its stem, anti-aliased average-pool downsampling and bottlenecks)
+# with one bottleneck per stage and an eighth of the widths: the reference's kind of image tower at
+# the tiny preset's size, with colour maps at strides 4 and 8 where the tiny ViT has one 16-px patch.
+_TINY_RESNET = {"widths": (32, 64, 128, 256), "stem_chs": (8, 8, 16)}
 _VISION_FILES = ("vision.safetensors", "vision.pth", "vision.pt", "vision.bin")
 _TEXT_SUBDIR = "text"
 # The fields that fix parameter shapes; a checkpoint must agree with the arch on all of them.
@@ -71,7 +75,7 @@ def text_config(arch: ClipArch) -> CLIPTextConfig:
         vocab_size=VOCAB_SIZE, max_position_embeddings=CLIP_CONTEXT_LENGTH, hidden_act="quick_gelu",
         bos_token_id=49406, eos_token_id=49407, pad_token_id=49407,
     )  # fmt: skip
-    if arch == "tiny":
+    if arch in ("tiny", "RN-tiny"):
         return CLIPTextConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
                               projection_dim=32, **common)  # fmt: skip
     return CLIPTextConfig(hidden_size=512, intermediate_size=2048, num_hidden_layers=12, num_attention_heads=8,
@@ -284,7 +288,18 @@ def timm_image_model(arch: ClipArch, file: Path | None = None, *, owner: str = "
     from timm.models.byobnet import checkpoint_filter_fn
 
     name = _TIMM_NAMES[arch]
-    model = timm.create_model(name, pretrained=False)
+    if arch == "RN-tiny":
+        from dataclasses import replace
+
+        from timm.models.byobnet import ByoBlockCfg, ByobNet, model_cfgs
+
+        blocks = tuple(ByoBlockCfg(type="bottle", d=1, c=c, s=1 if i == 0 else 2, br=0.25)
+                       for i, c in enumerate(_TINY_RESNET["widths"]))  # fmt: skip
+        cfg = replace(model_cfgs[name], blocks=blocks, stem_chs=_TINY_RESNET["stem_chs"], head_type="classifier")
+        model = ByobNet(cfg, num_classes=0)
+        name = f"{name} shrunk to RN-tiny"
+    else:
+        model = timm.create_model(name, pretrained=False)
     if file is not None:
         try:
             load_checkpoint(model, str(file), strict=True, filter_fn=checkpoint_filter_fn)
