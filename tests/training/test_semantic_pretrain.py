@@ -16,7 +16,7 @@ from spatialactor_core.config.base import ModelConfig, WeightsRef
 from spatialactor_core.data.dataset import KeyframeDataset
 from spatialactor_core.geometry import project_points
 
-from tests.training.synthetic import write_dataset
+from .synthetic import write_dataset
 
 BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
