@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import time
 from pathlib import Path
 
@@ -43,8 +45,9 @@ def crops_from_demos(root: Path, crop: int = CROP) -> tuple[torch.Tensor, list[s
     ds = KeyframeDataset(root)
     images, texts = [], []
     half = crop // 2
-    for i in range(len(ds) - 1):
-        first, second = ds[i], ds[i + 1]
+    second = ds[0]
+    for i in range(1, len(ds)):  # consecutive items: each keyframe is decoded once
+        first, second = second, ds[i]
         if first["keyframe_index"] != 0 or second["episode_id"] != first["episode_id"]:
             continue
         rgb = first["rgb"]  # (V, 3, H, W)
@@ -133,16 +136,21 @@ def main(argv: list[str] | None = None) -> int:
             acc = float((logits.detach().argmax(-1) == labels[idx]).float().mean())
             print(f"step {step}: loss {loss.item():.3f}, crop -> instruction accuracy {acc:.2f} "
                   f"({time.monotonic() - t0:.0f} s)", flush=True)  # fmt: skip
-    args.out.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.contiguous() for k, v in model.image.state_dict().items()}, args.out / "vision.safetensors")
-    model.text.save_pretrained(args.out / "text")
     with torch.no_grad():
         logits = model.embed_images(images[:, :, j : j + CROP, j : j + CROP]) @ model.embed_texts(names).T
         acc = float((logits.argmax(-1) == labels).float().mean())
-    (args.out / "card.json").write_text(json.dumps({
+    # written beside OUT and moved into place whole: a killed run leaves no half weights directory
+    tmp = args.out.with_name(f".{args.out.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    save_file({k: v.contiguous() for k, v in model.image.state_dict().items()}, tmp / "vision.safetensors")
+    model.text.save_pretrained(tmp / "text")
+    (tmp / "card.json").write_text(json.dumps({
         "data": str(args.data), "crops": len(texts), "instructions": names, "steps": args.steps,
         "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed, "train_accuracy": acc,
     }, indent=2))  # fmt: skip
+    shutil.rmtree(args.out, ignore_errors=True)
+    os.replace(tmp, args.out)
     print(f"wrote {args.out} (crop -> instruction accuracy on all crops {acc:.3f})")
     return 0
 
