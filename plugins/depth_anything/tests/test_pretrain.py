@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -126,6 +127,30 @@ def test_saved_expert_reloads_identically_and_builds_as_depth_anything_v2(rgbd, 
     assert set(feats) == {"layer1", "layer3"} and expert.frozen
     with pytest.raises(WeightsError, match=r"another backbone.*hidden_size=32 \(expected 384\).*variant 'tiny'"):
         plugin.build_depth_anything_v2(DepthAnythingV2Config(variant="vits", weights=ref), ctx)
+
+
+def test_a_save_killed_half_way_leaves_no_half_written_model(tmp_path) -> None:
+    """The final model is moved into the run directory file by file, config.json last: a save that
+    dies after writing part of the model leaves the directory as it was, and no temporary files."""
+    from spatialactor_depth_anything.pretrain import _save_model, build_depth_model
+
+    model = build_depth_model("tiny", 10)
+    real = type(model).save_pretrained
+
+    def dies_after_the_config(self, path, **kw):
+        real(self, path, **kw)
+        (Path(path) / "model.safetensors").unlink()
+        raise OSError("disk full")
+
+    out = tmp_path / "run"
+    out.mkdir()
+    model.save_pretrained = dies_after_the_config.__get__(model)
+    with pytest.raises(OSError, match="disk full"):
+        _save_model(model, out)
+    assert list(out.iterdir()) == []
+    del model.save_pretrained
+    _save_model(model, out)
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "model.safetensors"]
 
 
 def test_a_checkpoint_of_another_architecture_is_refused(tmp_path) -> None:

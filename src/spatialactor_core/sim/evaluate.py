@@ -34,7 +34,7 @@ from ..seeds import episode_seed
 from ..suites import suite_task_ids
 from .episode_store import atomic_write_json, read_json
 
-__all__ = ["checkpoint_identity", "evaluate", "summarize"]
+__all__ = ["checkpoint_identity", "evaluate", "read_results", "summarize"]
 
 
 def checkpoint_identity(checkpoint: str | Path) -> dict[str, str]:
@@ -67,7 +67,7 @@ def _describe(name: Any, identity: Any) -> str:
             f"{str(identity.get('weights_sha256'))[:16]}...)")  # fmt: skip
 
 
-def _read_results(rpath: Path) -> dict[str, Any]:
+def read_results(rpath: Path) -> dict[str, Any]:
     """A previous run's ``results.json``.
 
     Raises:
@@ -302,7 +302,7 @@ def evaluate(
     rpath = out / "results.json"
     records: dict[str, dict[str, Any]] = {}
     if rpath.exists():
-        old = _read_results(rpath)
+        old = read_results(rpath)
         _check_resumable(rpath, old, config)
         records = old["episodes"]
     out.mkdir(parents=True, exist_ok=True)

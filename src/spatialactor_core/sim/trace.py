@@ -106,13 +106,13 @@ def trace_evaluation(
     from tqdm import tqdm
 
     from .demos import make_env, plan_keyframes
-    from .evaluate import _read_results
+    from .evaluate import read_results
     from .recording import StepLog
 
     rpath = Path(results_dir) / "results.json"
     if not rpath.is_file():
         raise ValueError(f"{rpath}: no evaluation results here (run `spatialactor eval --out {results_dir}` first)")
-    results = _read_results(rpath)
+    results = read_results(rpath)
     records = results["episodes"]
     if not records:
         raise ValueError(f"{rpath}: no episodes recorded")

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -33,7 +35,7 @@ import torch.nn.functional as F
 from jaxtyping import Float, UInt8
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
-from spatialactor_core.atomic import atomic_write
+from spatialactor_core.atomic import atomic_write, atomic_write_text
 from spatialactor_core.errors import ConfigError, WeightsError
 from spatialactor_core.seeds import step_seed
 from spatialactor_core.checkpoints import flatten_optimizer, unflatten_optimizer
@@ -294,14 +296,25 @@ def train_expert(
     if done:
         model.eval()
         val = evaluate_depth(model, rgb, depth, val_index, cfg)
-        model.save_pretrained(out)
+        _save_model(model, out)
     return {"step": step, "done": done, "history": history, "val": val, "model": model.eval(), "seconds": total_s}
+
+
+def _save_model(model: torch.nn.Module, out: Path) -> None:
+    """``save_pretrained`` into a temporary directory beside ``out``, then each file moved into
+    ``out`` (weights first, ``config.json``, which marks the directory a model, last): a process
+    killed here leaves the previous files or the new ones, never half of one."""
+    with tempfile.TemporaryDirectory(prefix=".save.", dir=out) as tmp:
+        model.save_pretrained(tmp)
+        names = sorted(os.listdir(tmp), key=lambda n: n == "config.json")
+        for name in names:
+            os.replace(Path(tmp) / name, out / name)
 
 
 def write_card(out_dir: str | Path, card: dict[str, Any]) -> None:
     """``expert_card.json`` and a README.md of the expert (data, training, metrics)."""
     out = Path(out_dir)
-    (out / "expert_card.json").write_text(json.dumps(card, indent=1, default=str) + "\n")
+    atomic_write_text(out / "expert_card.json", json.dumps(card, indent=1, default=str) + "\n")
     data, train, metrics = card.get("data", {}), card.get("training", {}), card.get("metrics", {})
     lines = [
         f"# Depth expert `{card.get('kind', 'depth_anything_v2')}` / variant `{train.get('variant')}`",
@@ -334,4 +347,4 @@ def write_card(out_dir: str | Path, card: dict[str, Any]) -> None:
         "```",
         "",
     ]
-    (out / "README.md").write_text("\n".join(lines))
+    atomic_write_text(out / "README.md", "\n".join(lines))
