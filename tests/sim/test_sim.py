@@ -157,11 +157,61 @@ def test_oracle_success_and_resume(tmp_path):
     assert main(["trace", str(out)]) == 0
     trace = json.loads((out / "trace.json").read_text())
     assert [(t["success"], t["left_at"]) for t in trace["episodes"]] == [(True, None), (True, None)]
-    # the same scenes to within ~1 cm: a reset's state depends slightly on what its env ran before
-    assert all(r["translation_cm"] < 1.5 and r["rotation_deg"] < 5 for t in trace["episodes"] for r in t["keyframes"])
+    # the same plans: the oracle, the trace and the demos all rebuild the scene at every reset
+    assert all(r["translation_cm"] < 1e-3 and r["rotation_deg"] < 1e-3 for t in trace["episodes"] for r in t["keyframes"])
     assert main(["trace", str(bad)]) == 0
     assert json.loads((bad / "trace.json").read_text())["summary"][TASK]["failures_left_at"] == {"k0 translation": 1}
     assert "k0 translation: 1" in (bad / "trace.md").read_text()
+
+
+class _DigestingOracle:
+    """The oracle, keeping a sha256 of every observation it is shown (rgb and depth bytes) per
+    episode instruction call, so that a test can compare what two evaluations rendered."""
+
+    seen: list[list[str]] = []
+
+    def __init__(self) -> None:
+        from spatialactor_core.sim.policies import OraclePolicy
+
+        self._oracle = OraclePolicy()
+
+    def prepare_episode(self, *args) -> None:
+        self._oracle.prepare_episode(*args)
+
+    def reset(self, task: str, instruction: str) -> None:
+        type(self).seen.append([])
+        self._oracle.reset(task, instruction)
+
+    def act(self, obs):
+        digest = hashlib.sha256(obs.rgb.numpy().tobytes() + obs.depth.numpy().tobytes()).hexdigest()
+        type(self).seen[-1].append(digest)
+        return self._oracle.act(obs)
+
+
+@pytest.mark.parametrize("exact", [True, False], ids=["exact", "warm"])
+def test_a_resumed_evaluation_renders_what_an_uninterrupted_one_renders(tmp_path, exact):
+    """``exact`` (the default) rebuilds the scene at every reset, so episode 2 evaluated after
+    episodes 0 and 1 in one env sees the very pixels it sees when a new env resumes after them. Kept
+    warm (``--no-exact``), PhysX's hidden state makes the two differ, which shows the check can fail."""
+    from spatialactor_core.sim.evaluate import evaluate
+
+    task = TASK
+    kw = dict(episodes=3, seeds=[0], policy_name="digesting-oracle", progress=False, exact=exact)
+    _DigestingOracle.seen = []
+    evaluate(_DigestingOracle, task, out_dir=tmp_path / "straight", **kw)
+    straight = _DigestingOracle.seen[2]
+    done = json.loads((tmp_path / "straight" / "results.json").read_text())
+    (tmp_path / "resumed").mkdir()
+    (tmp_path / "resumed" / "results.json").write_text(json.dumps(
+        {"config": done["config"], "episodes": {k: done["episodes"][k] for k in (f"{task}|0|0", f"{task}|0|1")}}))
+    _DigestingOracle.seen = []
+    evaluate(_DigestingOracle, task, out_dir=tmp_path / "resumed", **kw)
+    (resumed,) = _DigestingOracle.seen
+    assert len(straight) >= 3
+    if exact:
+        assert resumed == straight
+    else:
+        assert resumed != straight
 
 
 def test_exact_demos_do_not_depend_on_what_their_process_ran_before(tmp_path):

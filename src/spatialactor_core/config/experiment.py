@@ -78,6 +78,11 @@ class EvalConfig(FrozenModel):
     seeds: tuple[Annotated[int, Field(strict=True)], ...] = Field((0, 1, 2), description="Evaluation seeds.")
     noise: NoiseLevel = Field("none", description="Evaluation-time point-cloud noise level.")
     max_keyframes: PositiveInt = Field(25, strict=True, description="Keyframe steps per episode.")
+    exact: bool = Field(
+        True, strict=True,
+        description="Rebuild the scene at every reset: an episode depends on its task, seed and index alone, "
+                    "so a resumed evaluation equals an uninterrupted one (~0.2 s per episode).",
+    )
 
 
 class ExperimentConfig(FrozenModel):

@@ -49,7 +49,7 @@ def evaluate_run(catalog: Catalog, resolved: Resolved, checkpoint: Path, run_dir
     return evaluate(
         factory, ecfg.suite, ecfg.episodes, list(ecfg.seeds), noise=None if noise == "none" else noise,
         out_dir=eval_dir(run_dir, resolved, noise), policy_name=f"checkpoint:{checkpoint.name}", max_keyframes=ecfg.max_keyframes,
-        camera_rig=camera_rig_of(checkpoint), policy_id=checkpoint_identity(checkpoint),
+        camera_rig=camera_rig_of(checkpoint), policy_id=checkpoint_identity(checkpoint), exact=ecfg.exact,
     )  # fmt: skip
 
 

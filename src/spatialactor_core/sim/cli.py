@@ -117,7 +117,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         summary = evaluate(
             factory, args.suite, episodes=args.episodes, seeds=args.seeds, noise=noise, perturb=args.perturb,
             out_dir=out, videos=args.videos, policy_name=name, camera_rig=camera_rig, max_keyframes=args.max_keyframes,
-            policy_id=checkpoint_identity(ckpt) if ckpt is not None else None,
+            policy_id=checkpoint_identity(ckpt) if ckpt is not None else None, exact=not args.no_exact,
         )  # fmt: skip
     except (FileNotFoundError, ValueError, SpatialActorError) as e:
         return _error(str(e))
@@ -192,6 +192,10 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--device", default="cpu",
                    help="torch device of a checkpoint policy (default cpu, as ablate and reproduce evaluate)")
     e.add_argument("--videos", type=int, default=0, help="mp4 videos of the first N episodes per task")
+    e.add_argument("--no-exact", action="store_true",
+                   help="keep the scene between episodes instead of rebuilding it at every reset (~0.2 s per "
+                        "episode faster; an episode then depends slightly on those before it, so a resumed "
+                        "evaluation may differ from an uninterrupted one)")
     e.set_defaults(func=cmd_eval)
 
     t = subparsers.add_parser(

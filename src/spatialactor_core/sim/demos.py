@@ -422,17 +422,21 @@ def _same_rig(a: dict | None, b: dict | None) -> bool:
     return key(a) == key(b)
 
 
-def plan_keyframes(env, seed: int, variation: int | None) -> list:
+def plan_keyframes(env, seed: int, variation: int | None, exact: bool = True) -> list:
     """Keyframes of the motion-planning solution for ``(seed, variation)``, without rendering.
 
     ``env`` must be a :class:`~spatialactor_core.sim.recording.StepLog`-wrapped suite env; it is
-    reset. Returns an empty list when the solution fails to plan or to succeed.
+    reset, and with ``exact`` (the default, as for the demos) its scene rebuilt first, so that the
+    plan is the demo of that scene whatever the env ran before. Returns an empty list when the
+    solution fails to plan or to succeed.
     """
     from .keyframes import extract_keyframes
     from .planning import PlanningFailed
     from .solutions import solve
 
-    options = {} if variation is None else {"variation": variation}
+    options: dict[str, Any] = {} if variation is None else {"variation": variation}
+    if exact:
+        options["reconfigure"] = True
     env.reset(seed=seed, options=options)
     try:
         solve(env)

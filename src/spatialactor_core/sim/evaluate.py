@@ -12,7 +12,9 @@ keyframes (``actions``: pose, gripper and collision flags, and the executor's st
 
 Results go to ``<out_dir>/results.json``, rewritten atomically after every episode and keyed by
 ``task|seed|episode``: a killed evaluation resumes where it stopped, without duplicates, provided
-it is re-run with the same configuration (otherwise it refuses, naming the differing field). A
+it is re-run with the same configuration (otherwise it refuses, naming the differing field). The
+scene is rebuilt at every reset (``exact``, the default, as for the demos), so a resumed
+evaluation's episodes are those of an uninterrupted one, and the same on any number of processes. A
 checkpoint policy is identified by its config hash and the sha256 of its weights
 (:func:`checkpoint_identity`), not by its path: another checkpoint written to the same path is
 refused, naming both, instead of merging two models' episodes into one table.
@@ -106,7 +108,8 @@ def _noise_fn(noise):
     return spec, apply_depth_noise
 
 
-def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env_kwargs, noise, max_keyframes, gen, frames):
+def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env_kwargs, noise, max_keyframes, gen, frames,
+                 exact):
     from .observation import capture
 
     import torch
@@ -114,7 +117,10 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
     if hasattr(policy, "prepare_episode"):
         policy.prepare_episode(task, env_seed, variation, env_kwargs)
     t0 = time.perf_counter()
-    env.reset(seed=env_seed, options={"variation": variation})
+    options: dict[str, Any] = {"variation": variation}
+    if exact:
+        options["reconfigure"] = True
+    env.reset(seed=env_seed, options=options)
     executor.reset()
     instruction = env.unwrapped.instruction
     policy.reset(task, instruction)
@@ -241,6 +247,7 @@ def evaluate(
     camera_rig: dict | None = None,
     progress: bool = True,
     stop_after: int | None = None,
+    exact: bool = True,
 ) -> dict[str, Any]:
     """Evaluate a policy on ``suite``; returns the summary (also in ``results.json``/``.md``).
 
@@ -262,6 +269,10 @@ def evaluate(
         camera_rig: camera rig fields.
         progress: tqdm progress bar.
         stop_after: stop after this many *new* episodes (tests of resuming).
+        exact: rebuild the scene at every reset, so that an episode depends on its task, seed and
+            index alone, not on the episodes the process ran before it: a resumed evaluation gives
+            what an uninterrupted one gives (~0.2 s per episode). False keeps the scene between
+            episodes (PhysX's hidden state then moves final poses by up to ~1 cm).
 
     Raises:
         ValueError: an unknown suite or task id, or an ``out_dir`` whose ``results.json`` is corrupt
@@ -298,6 +309,7 @@ def evaluate(
         "perturb": perturb,
         "max_keyframes": max_keyframes,
         "camera_rig": camera_rig,
+        "exact": exact,
     }
     rpath = out / "results.json"
     records: dict[str, dict[str, Any]] = {}
@@ -328,7 +340,8 @@ def evaluate(
                 env.frame_hook = lambda e, fr=frames: fr.append(e.unwrapped.render()[0].cpu().numpy()) if len(e.log) % 3 == 0 else None
             gen = torch.Generator().manual_seed(episode_seed(seed, ep))
             rec = _run_episode(
-                env, executor, policy, task, seed, episode_seed(seed, ep), ep, ep % nvar, env_kwargs, noise_fn, max_keyframes, gen, frames
+                env, executor, policy, task, seed, episode_seed(seed, ep), ep, ep % nvar, env_kwargs, noise_fn, max_keyframes, gen, frames,
+                exact,
             )
             env.frame_hook = None
             if frames:
