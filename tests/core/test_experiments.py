@@ -292,6 +292,29 @@ def test_run_records_are_reused_only_for_the_same_weights_and_name_a_corrupt_fil
         book.load_eval("run-a", "none", "0123456789ab", {"expert": "aa"})
 
 
+def test_run_records_list_their_demos_and_say_how_another_machines_demos_differ(tmp_path):
+    from spatialactor_core.experiments.records import RunRecords
+
+    book = RunRecords(tmp_path / "records")
+    gen = {"format": 1, "seed0": 0, "camera_rig": None, "exact": True}
+    theirs = {"manifest": gen, "episodes": [["SA-A-v1", "v00_i0000_s0", 3], ["SA-A-v1", "v01_i0000_s7", 5]]}
+    book.save_recipe(theirs, "aaaaaaaa11112222")
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"config": {}, "episodes": {}, "summary": {"mean": 0.5, "std": 0.0}}))
+    book.save_eval("row-0123456789ab-raaaaaaaa", "none", "e" * 12, results, {"weights": {}})
+    assert json.loads((tmp_path / "records" / "recipes" / "raaaaaaaa.json").read_text())["recipe"] == "aaaaaaaa11112222"
+
+    assert book.recipe_mismatch("row-0123456789ab", theirs, "aaaaaaaa11112222") is None  # recorded for these demos
+    assert book.recipe_mismatch("other-0123456789ab", theirs, "aaaaaaaa11112222") is None  # nothing recorded
+    ours = {"manifest": gen, "episodes": [["SA-A-v1", "v00_i0000_s0", 4], ["SA-A-v1", "v01_i0000_s9", 5]]}
+    note = book.recipe_mismatch("row-0123456789ab", ours, "bbbbbbbb33334444")
+    assert "recipe rbbbbbbbb" in note and "raaaaaaaa: 1 demos only there (first: SA-A-v1/v01_i0000_s7)" in note
+    assert "1 only here (first: SA-A-v1/v01_i0000_s9)" in note
+    assert "1 with other keyframe counts (first: SA-A-v1/v00_i0000_s0, 3 there, 4 here)" in note
+    (tmp_path / "records" / "recipes" / "raaaaaaaa.json").unlink()
+    assert "raaaaaaaa (its demos were not listed)" in book.recipe_mismatch("row-0123456789ab", ours, "bbbbbbbb33334444")
+
+
 def test_weights_digests_cover_the_weight_files_only(tmp_path):
     from spatialactor_core.experiments.records import weights_digests
 

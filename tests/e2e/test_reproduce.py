@@ -63,9 +63,13 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     # run records: the finished evaluations recorded, then the same table on a machine without the runs
     recorded = [a if a != str(tmp_path / "results") else str(tmp_path / "recorded") for a in common]
     assert main([*recorded, "--records", str(tmp_path / "records")]) == 0
-    files = sorted(p.relative_to(tmp_path / "records").as_posix() for p in (tmp_path / "records").rglob("*.json"))
-    # 2 runs x (2 evaluations + 2 keyframe-error files), named by entry, config hash and demo recipe
+    files = sorted(p.relative_to(tmp_path / "records").as_posix() for p in (tmp_path / "records").rglob("*.json")
+                   if p.parent.name != "recipes")  # fmt: skip
+    # 2 runs x (2 evaluations + 2 keyframe-error files), named by entry, config hash and demo recipe,
+    # and the listings of the training and held-out demos those recipes name
     names = {f.split("/")[0] for f in files}
+    listings = sorted((tmp_path / "records" / "recipes").glob("r*.json"))
+    assert len(listings) == 2 and {n.rsplit("-r", 1)[1] for n in names} <= {p.stem[1:] for p in listings}
     assert len(files) == 8 and len(names) == 2 and all(n.startswith("rvt2-baseline-") and "-r" in n for n in names)
     record = json.loads(next((tmp_path / "records").rglob("eval-none-*.json")).read_text())
     assert record["provenance"]["steps"] == 2 and "machine" in record["provenance"] and len(record["episodes"]) == 1

@@ -135,16 +135,24 @@ class KeyframeDataset(Dataset):
 
     @property
     def recipe(self) -> str:
-        """16 hex digits naming the selected demos by how they were made, not by their numbers: the
-        manifest's generation fields and, per episode, its task, variation, slot, seed and keyframe
-        count. Equal recipes are the same demos up to the floating-point results of the machine that
-        simulated and rendered them; run records (``experiments.records``) are keyed by it, so that
-        a campaign carries from one machine to another, while a run directory keeps the exact
-        :attr:`fingerprint`."""
-        generation = self._generation()
-        episodes = [[meta["task"], ep.name, int(meta["num_keyframes"])] for ep, meta in self._episodes]
-        blob = json.dumps({"manifest": generation, "episodes": episodes}, sort_keys=True, default=str)
+        """16 hex digits naming the selected demos by how they were made, not by what the simulation
+        gave: the manifest's generation fields and, per episode, its task and name (variation, slot
+        and seed). Equal recipes are the same demos up to the floating-point results of the machine
+        that simulated and rendered them, keyframe counts included (the 41 held-out demos of one command gave
+        158 keyframes on one EPYC machine and 159 on another); run records
+        (``experiments.records``) are keyed by it, so that a campaign carries from one machine to
+        another, while a run directory keeps the exact :attr:`fingerprint`."""
+        listing = self.recipe_listing()
+        named = {"manifest": listing["manifest"], "episodes": [[t, name] for t, name, _ in listing["episodes"]]}
+        blob = json.dumps(named, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def recipe_listing(self) -> dict[str, Any]:
+        """The selected demos as :attr:`recipe` names them, with what the simulation gave each:
+        ``{"manifest": generation fields, "episodes": [[task, episode name, keyframes], ...]}``
+        (run records keep it, to say how another machine's demos differ)."""
+        episodes = [[meta["task"], ep.name, int(meta["num_keyframes"])] for ep, meta in self._episodes]
+        return {"manifest": self._generation(), "episodes": episodes}
 
     @classmethod
     def for_data(cls, root: str | Path, data: Any, views: Sequence[str] | None = None) -> KeyframeDataset:

@@ -126,6 +126,46 @@ class RunRecords:
         payload = {**{k: v for k, v in errors.items() if k != "key"}, "provenance": _stamped(provenance)}
         return self._write(self._path(run, f"offline-{noise}-r{heldout[:8]}"), payload)
 
+    def save_recipe(self, listing: dict[str, Any], recipe: str) -> Path:
+        """``<root>/recipes/r<recipe[:8]>.json``: the demos a recipe names
+        (:meth:`~spatialactor_core.data.dataset.KeyframeDataset.recipe_listing`), written once, so
+        that a machine whose demos come out otherwise can say which differ."""
+        path = Path(self.root) / "recipes" / f"r{recipe[:8]}.json"
+        if not path.is_file():
+            self._write(path, {"recipe": recipe, **listing})
+        return path
+
+    def recipe_mismatch(self, run_prefix: str, listing: dict[str, Any], recipe: str) -> str | None:
+        """When this run (``<entry>-<config hash>``) is recorded only under other demo recipes: a
+        sentence naming them and, where their listing was saved, how this machine's demos differ
+        (episodes only there or only here, keyframe counts, generation fields). None otherwise."""
+        root = Path(self.root)
+        others = sorted(d.name.rsplit("-r", 1)[1] for d in root.glob(f"{run_prefix}-r*") if d.is_dir())
+        if not others or recipe[:8] in others:
+            return None
+        here = {(t, n): k for t, n, k in listing["episodes"]}
+        parts = []
+        for other in others:
+            path = root / "recipes" / f"r{other}.json"
+            if not path.is_file():
+                parts.append(f"r{other} (its demos were not listed)")
+                continue
+            saved = json.loads(path.read_text())
+            there = {(t, n): k for t, n, k in saved["episodes"]}
+            only_there, only_here = sorted(set(there) - set(here)), sorted(set(here) - set(there))
+            counts = sorted(e for e in set(here) & set(there) if here[e] != there[e])
+            fields = sorted(k for k in {**saved["manifest"], **listing["manifest"]}
+                            if saved["manifest"].get(k) != listing["manifest"].get(k))  # fmt: skip
+            said = [f"{len(only_there)} demos only there (first: {'/'.join(only_there[0])})" if only_there else "",
+                    f"{len(only_here)} only here (first: {'/'.join(only_here[0])})" if only_here else "",
+                    f"{len(counts)} with other keyframe counts (first: {'/'.join(counts[0])}, {there[counts[0]]} "
+                    f"there, {here[counts[0]]} here)" if counts else "",
+                    f"generation fields {fields}" if fields else ""]  # fmt: skip
+            parts.append(f"r{other}: " + ("; ".join(x for x in said if x) or "the same demos listed"))
+        return (f"{run_prefix} is recorded under {root} only for other training demos than these (recipe "
+                f"r{recipe[:8]}): " + ", ".join(parts) + ". It is trained and evaluated again; generate the "
+                "demos as the records' commit did to re-use them.")  # fmt: skip
+
     @staticmethod
     def _write(path: Path, payload: dict[str, Any]) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)

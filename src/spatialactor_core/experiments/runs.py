@@ -4,6 +4,7 @@ evaluating it in simulation and on held-out keyframes."""
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -79,7 +80,8 @@ def run_row(
     cfg = resolved.config
     training_data = KeyframeDataset.for_data(data_dir, cfg.data, views=cfg.pipeline.model.views)
     run = f"{resolved.name}-{resolved.hash}-r{training_data.recipe[:8]}"  # its records' name, on any machine
-    heldout = KeyframeDataset(offline_data).recipe if offline_data is not None else None
+    heldout_data = KeyframeDataset(offline_data) if offline_data is not None else None
+    heldout = heldout_data.recipe if heldout_data is not None else None
     weights = weights_digests(catalog, cfg.pipeline.model_dump(mode="json")) if records is not None else {}
     evals: dict[str, dict[str, Any]] = {}
     errors: dict[str, dict[str, Any]] = {}
@@ -90,6 +92,13 @@ def run_row(
             if heldout is not None and (found := records.load_offline(run, noise, heldout, weights)) is not None:
                 errors[noise] = found
     complete = len(evals) == len(noises) and (heldout is None or len(errors) == len(noises))
+    if records is not None:
+        for listed in (training_data, heldout_data):
+            if listed is not None:
+                records.save_recipe(listed.recipe_listing(), listed.recipe)
+        if not complete and (note := records.recipe_mismatch(f"{resolved.name}-{resolved.hash}",
+                                                            training_data.recipe_listing(), training_data.recipe)):
+            warnings.warn(note, stacklevel=2)
     run_dir = str(records.root / run) if complete and records is not None else None
     if not complete:
         result = train(catalog, resolved, data_dir=data_dir, runs_dir=runs_dir, resume=True, tracking_uri=tracking_uri,
