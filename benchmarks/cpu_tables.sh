@@ -4,8 +4,11 @@
 # table's runs of that seed split over two single-threaded processes and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
 # finished runs and evaluations; "interim" until the last seed). Every step resumes: re-run after a
-# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). At ~25 min
-# per run, a seed of all three tables is about 20 runs: ~4 hours on two cores.
+# kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
+# three tables is about 20 runs: at ~25 min per run (Intel Xeon) ~4 hours on two cores; on an AMD
+# EPYC (Zen 1) 30-50 min of training per run (1.7-3.3 s per step, the entangled baseline fastest)
+# plus ~5 of evaluation, ~7 hours. Nothing else should run beside it: a third process slows both
+# shards (3-4.5 s per step seen with tests running).
 #
 # Every finished evaluation is also recorded under RECORDS (benchmarks/results/runs/cpu: small json
 # files, committed), and a recorded one is re-used instead of trained again: a campaign longer than
