@@ -138,8 +138,8 @@ class KeyframeDataset(Dataset):
         """16 hex digits naming the selected demos by how they were made, not by what the simulation
         gave: the manifest's generation fields and, per episode, its task and name (variation, slot
         and seed). Equal recipes are the same demos up to the floating-point results of the machine
-        that simulated and rendered them, keyframe counts included (the 41 held-out demos of one command gave
-        158 keyframes on one EPYC machine and 159 on another); run records
+        that simulated and rendered them, keyframe counts included (the 41 held-out demos of one
+        command gave 158 keyframes on one EPYC machine and 159 on another); run records
         (``experiments.records``) are keyed by it, so that a campaign carries from one machine to
         another, while a run directory keeps the exact :attr:`fingerprint`."""
         listing = self.recipe_listing()
