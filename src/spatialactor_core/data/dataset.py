@@ -80,7 +80,8 @@ class KeyframeDataset(Dataset):
         self._arrays: dict[Path, dict[str, np.ndarray]] = {}
         if not self.root.is_dir():
             raise DatasetError(f"dataset directory {self.root} does not exist")
-        _read_manifest(self.root)  # a corrupt manifest is named now, not skipped by the fingerprint
+        manifest = _read_manifest(self.root)  # a corrupt manifest is named now, not skipped by the fingerprint
+        self._generation_fields = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
         episodes = sorted(
             (p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-")),
             key=_episode_order,
@@ -129,9 +130,9 @@ class KeyframeDataset(Dataset):
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def _generation(self) -> dict[str, Any]:
-        """The manifest's generation fields that both :attr:`fingerprint` and :attr:`recipe` cover."""
-        manifest = _read_manifest(self.root)
-        return {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        """The manifest's generation fields that both :attr:`fingerprint` and :attr:`recipe` cover
+        (read once, with the episodes, when the dataset was opened)."""
+        return dict(self._generation_fields)
 
     @property
     def recipe(self) -> str:

@@ -93,11 +93,12 @@ def run_row(
                 errors[noise] = found
     complete = len(evals) == len(noises) and (heldout is None or len(errors) == len(noises))
     if records is not None:
-        for listed in (training_data, heldout_data):
-            if listed is not None:
-                records.save_recipe(listed.recipe_listing(), listed.recipe)
-        if not complete and (note := records.recipe_mismatch(f"{resolved.name}-{resolved.hash}",
-                                                            training_data.recipe_listing(), training_data.recipe)):
+        listing = training_data.recipe_listing()
+        records.save_recipe(listing, training_data.recipe)
+        if heldout_data is not None:
+            records.save_recipe(heldout_data.recipe_listing(), heldout)
+        if not complete and (note := records.recipe_mismatch(f"{resolved.name}-{resolved.hash}", listing,
+                                                            training_data.recipe)):
             warnings.warn(note, stacklevel=2)
     run_dir = str(records.root / run) if complete and records is not None else None
     if not complete:

@@ -40,7 +40,19 @@ from ..seeds import demo_seeds
 from ..suites import suite_task_ids
 from . import episode_store as store
 
-__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "require_tasks"]
+__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
+
+
+def reset_options(variation: int | None, exact: bool) -> dict[str, Any]:
+    """``env.reset`` options for a suite episode: its variation, and with ``exact`` a rebuilt scene.
+
+    Rebuilding the scene at every reset removes the PhysX state an env carries from its earlier
+    episodes (see the module docstring), so that the episode is the same in any env and process.
+    """
+    options: dict[str, Any] = {} if variation is None else {"variation": variation}
+    if exact:
+        options["reconfigure"] = True
+    return options
 
 
 def make_env(task_id: str, *, camera_rig: dict | None = None, perturb: Any = None, **kwargs: Any):
@@ -120,10 +132,7 @@ class DemoEnv:
         from .planning import PlanningFailed
         from .solutions import solve
 
-        options: dict[str, Any] = {"variation": variation}
-        if exact:
-            options["reconfigure"] = True
-        self.env.reset(seed=seed, options=options)
+        self.env.reset(seed=seed, options=reset_options(variation, exact))
         try:
             solve(self.env)
         except PlanningFailed:
@@ -434,10 +443,7 @@ def plan_keyframes(env, seed: int, variation: int | None, exact: bool = True) ->
     from .planning import PlanningFailed
     from .solutions import solve
 
-    options: dict[str, Any] = {} if variation is None else {"variation": variation}
-    if exact:
-        options["reconfigure"] = True
-    env.reset(seed=seed, options=options)
+    env.reset(seed=seed, options=reset_options(variation, exact))
     try:
         solve(env)
     except PlanningFailed:

@@ -110,6 +110,7 @@ def _noise_fn(noise):
 
 def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env_kwargs, noise, max_keyframes, gen, frames,
                  exact):
+    from .demos import reset_options
     from .observation import capture
 
     import torch
@@ -117,10 +118,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
     if hasattr(policy, "prepare_episode"):
         policy.prepare_episode(task, env_seed, variation, env_kwargs)
     t0 = time.perf_counter()
-    options: dict[str, Any] = {"variation": variation}
-    if exact:
-        options["reconfigure"] = True
-    env.reset(seed=env_seed, options=options)
+    env.reset(seed=env_seed, options=reset_options(variation, exact))
     executor.reset()
     instruction = env.unwrapped.instruction
     policy.reset(task, instruction)
