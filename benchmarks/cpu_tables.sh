@@ -43,7 +43,7 @@ SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
-mkdir -p "$LOGS"
+mkdir -p "$LOGS" "$RECORDS"
 
 if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
   $SA pretrain-expert --suite core --out "$WEIGHTS/spatialactor-expert-tiny" --variant tiny --steps 5000 \
@@ -51,9 +51,12 @@ if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
     --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
 fi
 # training demos, and the held-out demos of the keyframe errors (generated here, before the shards
-# start, so that two processes never write one demo set)
-$SA demos --suite replayable --per-variation 8 --min-per-task 64 --out "$DATA/replayable-pv8-pt64" --workers 2
-$SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2
+# start, so that two processes never write one demo set), from the seeds the records' demos were made
+# of (`--like`: a plan that failed on their machine may succeed on this one, or the other way round)
+$SA demos --suite replayable --per-variation 8 --min-per-task 64 --out "$DATA/replayable-pv8-pt64" --workers 2 \
+  --like "$RECORDS"
+$SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2 \
+  --like "$RECORDS"
 
 # seed by seed: every table's seed-0 runs first, then its table (marked interim), then seed 1, ...
 done_seeds=()

@@ -315,6 +315,34 @@ def test_run_records_list_their_demos_and_say_how_another_machines_demos_differ(
     assert "raaaaaaaa (its demos were not listed)" in book.recipe_mismatch("row-0123456789ab", ours, "bbbbbbbb33334444")
 
 
+def test_run_records_give_the_seeds_of_the_demos_most_records_were_made_on(tmp_path):
+    from spatialactor_core.experiments.records import RunRecords
+
+    book = RunRecords(tmp_path / "records")
+    gen = {"format": 1, "seed0": 0, "camera_rig": None, "exact": True}
+    assert book.demo_seeds(gen) == {}  # nothing listed yet
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"config": {}, "episodes": {}, "summary": {"mean": 0.5, "std": 0.0}}))
+    book.save_recipe({"manifest": gen, "episodes": [["SA-A-v1", "v00_i0000_s0", 3]]}, "aaaaaaaa11112222")
+    book.save_recipe({"manifest": gen, "episodes": [["SA-A-v1", "v00_i0000_s1", 3], ["SA-A-v1", "v02_i0003_s203001", 4]]},
+                     "bbbbbbbb33334444")  # fmt: skip
+    book.save_recipe({"manifest": {**gen, "seed0": 5}, "episodes": [["SA-A-v1", "v00_i0000_s9", 3]]}, "cccccccc55556666")
+    for run in ("row-0123456789ab-rbbbbbbbb", "other-0123456789ab-rbbbbbbbb", "row-0123456789ab-raaaaaaaa"):
+        book.save_eval(run, "none", "e" * 12, results, {"weights": {}})
+    assert book.demo_seeds(gen) == {("SA-A-v1", 0, 0): 1, ("SA-A-v1", 2, 3): 203001}  # two records against one
+    assert book.demo_seeds({**gen, "seed0": 5}) == {("SA-A-v1", 0, 0): 9}  # held out: no run is named by it
+    assert book.demo_seeds({**gen, "exact": False}) == {}
+    (tmp_path / "records" / "recipes" / "rbbbbbbbb.json").write_text('{"manifest": {}, "episodes": [')
+    with pytest.raises(ConfigError, match="rbbbbbbbb.json: not a readable recipe listing"):
+        book.demo_seeds(gen)
+    book.save_recipe({"manifest": gen, "episodes": [["SA-A-v1", "v00-i0000-s1", 3]]}, "dddddddd77778888")
+    (tmp_path / "records" / "recipes" / "rbbbbbbbb.json").unlink()
+    book.save_eval("x-0123456789ab-rdddddddd", "none", "e" * 12, results, {"weights": {}})
+    book.save_eval("y-0123456789ab-rdddddddd", "none", "e" * 12, results, {"weights": {}})
+    with pytest.raises(ConfigError, match="'v00-i0000-s1' is not a demo name"):
+        book.demo_seeds(gen)
+
+
 def test_weights_digests_cover_the_weight_files_only(tmp_path):
     from spatialactor_core.experiments.records import weights_digests
 

@@ -234,6 +234,24 @@ def test_exact_demos_do_not_depend_on_what_their_process_ran_before(tmp_path):
         (second / "keyframes.h5").read_bytes()).digest()
 
 
+def test_demos_like_their_records_take_the_recorded_seeds_first(tmp_path):
+    """A machine on which the first seed of a unit plans (where the records' machine failed it and
+    took the next) still makes the records' demo: ``seeds_like`` puts the recorded seed first. Without
+    it this unit's demo is seed 0 (``test_demos_keyframes_resume_and_dataset``)."""
+    from spatialactor_core.experiments.records import RunRecords
+    from spatialactor_core.sim.demos import demo_generation, generate_demos
+
+    book = RunRecords(tmp_path / "records")
+    book.save_recipe({"manifest": demo_generation(0), "episodes": [[TASK, "v00_i0000_s1", 3]]}, "a" * 16)
+    root = tmp_path / "demos"
+    with pytest.raises(ValueError, match=f"seed 5000 is not one of the 20 seeds of {TASK} variation 0 slot 0"):
+        generate_demos(TASK, 1, root, variations=[0], progress=False, seeds_like={(TASK, 0, 0): 5000})
+    assert not root.exists()  # refused before anything was written
+    summary = generate_demos(TASK, 1, root, variations=[0], progress=False, seeds_like=book.demo_seeds(demo_generation(0)))
+    assert summary["new"] == 1 and summary["failed_attempts"] == 0
+    assert [p.name for p in (root / "episodes" / TASK).iterdir()] == ["v00_i0000_s1"]
+
+
 def test_demos_keyframes_resume_and_dataset(tmp_path):
     from spatialactor_core.data.dataset import KeyframeDataset, collate
     from spatialactor_core.sim.demos import generate_demos

@@ -135,6 +135,38 @@ class RunRecords:
             self._write(path, {"recipe": recipe, **listing})
         return path
 
+    def demo_seeds(self, generation: dict[str, Any]) -> dict[tuple[str, int, int], int]:
+        """``{(task, variation, slot): seed}`` of the demos the records were made on, for a demo set
+        generated with ``generation`` (the manifest's ``format``, ``seed0``, ``camera_rig`` and
+        ``exact``): from the saved recipe listings with those fields, the one most records name
+        (runs trained on it, held-out errors measured on it; ties go to the smaller recipe id). Empty
+        when no listing matches. :func:`~spatialactor_core.sim.demos.generate_demos` tries these
+        seeds first (``seeds_like``), so that a machine on which a borderline plan fails or succeeds
+        otherwise still makes the demos the records name."""
+        root = Path(self.root)
+        keys = ("format", "seed0", "camera_rig", "exact")
+        wanted = {k: generation.get(k) for k in keys}
+        best: tuple[int, str, list] | None = None
+        for path in sorted((root / "recipes").glob("r*.json")):
+            try:
+                saved = json.loads(path.read_text())
+                manifest, episodes = saved["manifest"], saved["episodes"]
+            except (json.JSONDecodeError, KeyError, TypeError) as e:
+                raise ConfigError(f"{path}: not a readable recipe listing ({e}); delete it or restore it from git") from None
+            if {k: manifest.get(k) for k in keys} != wanted:
+                continue
+            rid = path.stem[1:]
+            uses = sum(1 for d in root.glob(f"*-r{rid}") if d.is_dir()) + sum(1 for _ in root.glob(f"*/offline-*-r{rid}.json"))
+            if best is None or uses > best[0]:
+                best = (uses, rid, episodes)
+        if best is None:
+            return {}
+        seeds = {}
+        for task, name, *_ in best[2]:
+            variation, slot, seed = _parse_episode_name(name)
+            seeds[(task, variation, slot)] = seed
+        return seeds
+
     def recipe_mismatch(self, run_prefix: str, listing: dict[str, Any], recipe: str) -> str | None:
         """When this run (``<entry>-<config hash>``) is recorded only under other demo recipes: a
         sentence naming them and, where their listing was saved, how this machine's demos differ
@@ -171,6 +203,17 @@ class RunRecords:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
         return path
+
+
+def _parse_episode_name(name: str) -> tuple[int, int, int]:
+    """``(variation, slot, seed)`` of a demo's name ``v<variation>_i<slot>_s<seed>``."""
+    try:
+        v, i, s = name.split("_")
+        if (v[:1], i[:1], s[:1]) != ("v", "i", "s"):
+            raise ValueError
+        return int(v[1:]), int(i[1:]), int(s[1:])
+    except ValueError:
+        raise ConfigError(f"recipe listing: {name!r} is not a demo name (v<variation>_i<slot>_s<seed>)") from None
 
 
 def _stamped(provenance: dict[str, Any]) -> dict[str, Any]:

@@ -17,17 +17,28 @@ from .rows import OFFLINE_METRICS, RowResult
 __all__ = ["ensure_demos", "eval_dir", "evaluate_run", "run_ablation", "run_row"]
 
 def ensure_demos(
-    suite: str, per_variation: int, data_root: Path, workers: int, *, heldout: bool = False, min_per_task: int | None = None
+    suite: str,
+    per_variation: int,
+    data_root: Path,
+    workers: int,
+    *,
+    heldout: bool = False,
+    min_per_task: int | None = None,
+    records: RunRecords | None = None,
 ) -> Path:
     """The demonstration set of ``suite`` under ``data_root`` (``<suite>-pv<N>[-pt<M>][-heldout]``),
     generated (or completed) if needed; ``heldout`` gives a set from seeds no training demo or
-    evaluation episode uses; ``min_per_task``: see :func:`~spatialactor_core.sim.demos.generate_demos`."""
-    from ..sim.demos import generate_demos
+    evaluation episode uses; ``min_per_task``: see :func:`~spatialactor_core.sim.demos.generate_demos`.
+    With ``records``, the seeds of the demos those records were made on are tried first
+    (:meth:`~.records.RunRecords.demo_seeds`)."""
+    from ..sim.demos import demo_generation, generate_demos
 
     name = f"{suite}-pv{per_variation}{'' if min_per_task is None else f'-pt{min_per_task}'}{'-heldout' if heldout else ''}"
     out = Path(data_root) / name
-    generate_demos(suite, per_variation, out, workers=workers, seed0=HELDOUT_SEED0 if heldout else 0,
-                   min_per_task=min_per_task)  # fmt: skip
+    seed0 = HELDOUT_SEED0 if heldout else 0
+    seeds_like = records.demo_seeds(demo_generation(seed0)) if records is not None else None
+    generate_demos(suite, per_variation, out, workers=workers, seed0=seed0, min_per_task=min_per_task,
+                   seeds_like=seeds_like)  # fmt: skip
     return out
 
 

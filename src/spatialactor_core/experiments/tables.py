@@ -44,7 +44,8 @@ def reproduce_table(
     the scale's training seeds) only those are run, and a table written from a single seed says so
     and judges no claim: one seed has no spread to judge by. With ``records`` (a directory of
     :class:`~.records.RunRecords`, e.g. committed by an earlier machine) recorded evaluations of the
-    same runs are re-used and new ones are recorded there; the table says how many were re-used.
+    same runs are re-used and new ones are recorded there (the table says how many were re-used),
+    and missing demos are generated from the seeds the records' demos were made of.
 
     Raises:
         ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
@@ -55,16 +56,18 @@ def reproduce_table(
         raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
     demos_needed = max(j.resolved.config.data.demos_per_task for j in jobs)
     per_variation = scale_spec.demos_per_variation or max(1, math.ceil(demos_needed / 4))
-    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers, min_per_task=scale_spec.min_demos_per_task)
+    book = None if records is None else RunRecords(Path(records))
+    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers, min_per_task=scale_spec.min_demos_per_task,
+                            records=book)  # fmt: skip
     offline_data = None
     if scale_spec.heldout_per_variation:
         eval_suites = {j.resolved.config.eval.suite for j in jobs}
         if len(eval_suites) != 1:
             raise ConfigError(f"table {table!r}: rows evaluate on different suites {sorted(eval_suites)}")
-        offline_data = ensure_demos(eval_suites.pop(), scale_spec.heldout_per_variation, data_root, workers, heldout=True)
+        offline_data = ensure_demos(eval_suites.pop(), scale_spec.heldout_per_variation, data_root, workers, heldout=True,
+                                    records=book)  # fmt: skip
     noises = spec.eval_noise
     index, count = shard
-    book = None if records is None else RunRecords(Path(records))
     results = [
         (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
                       noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,

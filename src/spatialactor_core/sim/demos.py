@@ -30,6 +30,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ from ..seeds import demo_seeds
 from ..suites import suite_task_ids
 from . import episode_store as store
 
-__all__ = ["DemoEnv", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
+__all__ = ["DemoEnv", "demo_generation", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
 
 
 def reset_options(variation: int | None, exact: bool) -> dict[str, Any]:
@@ -290,6 +291,12 @@ def require_tasks(task_ids: list[str], suite: str) -> None:
                          f"{', '.join(sorted(TASKS))}")  # fmt: skip
 
 
+def demo_generation(seed0: int = 0, camera_rig: dict | None = None, exact: bool = True) -> dict[str, Any]:
+    """The generation fields :func:`generate_demos` writes into a demo set's manifest: ``format``,
+    ``seed0``, ``camera_rig`` and ``exact`` (what a dataset's fingerprint and recipe cover)."""
+    return {"format": store.FORMAT_VERSION, "seed0": seed0, "camera_rig": camera_rig, "exact": exact}
+
+
 def generate_demos(
     suite: str,
     per_variation: int,
@@ -303,6 +310,7 @@ def generate_demos(
     progress: bool = True,
     variations: list[int] | None = None,
     min_per_task: int | None = None,
+    seeds_like: Mapping[tuple[str, int, int], int] | None = None,
 ) -> dict[str, Any]:
     """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
 
@@ -321,6 +329,10 @@ def generate_demos(
             False is ~0.2 s per episode faster, and its demos depend on how units fell to workers.
         progress: show a tqdm progress bar.
         variations: only these variation ids (default: all of each task).
+        seeds_like: ``{(task, variation, slot): seed}`` to try first for those units, before the
+            others of the scheme: the demos another machine made (e.g.
+            :meth:`~spatialactor_core.experiments.records.RunRecords.demo_seeds`), where a plan that
+            failed there succeeds here or the other way round. Each must be a seed of its unit.
 
     Returns:
         Summary: ``episodes`` (total on disk), ``new`` (this run), ``failed_attempts`` (this run),
@@ -328,8 +340,9 @@ def generate_demos(
 
     Raises:
         ValueError: on an unknown suite or task id (the known ones are listed), a manifest of a
-            different generation config, or a corrupt ``manifest.json`` or episode ``meta.json``
-            (the file is named); all before anything is written.
+            different generation config, a corrupt ``manifest.json`` or episode ``meta.json``
+            (the file is named), or a ``seeds_like`` seed outside its unit; all before anything
+            is written.
         ConfigError: ``out_dir`` is a file or not writable.
     """
     from tqdm import tqdm
@@ -346,15 +359,13 @@ def generate_demos(
     root = Path(out_dir)
     task_ids = suite_task_ids(suite)
     require_tasks(task_ids, suite)
+    seeds_like = dict(seeds_like or {})
+    for (task_id, v, i), first in seeds_like.items():
+        if first not in (seeds := demo_seeds(seed0, v, i, max_attempts)):
+            raise ValueError(f"seeds_like: seed {first} is not one of the {max_attempts} seeds of {task_id} "
+                             f"variation {v} slot {i} under seed0={seed0} (from {seeds[0]})")
     check_output_dir(root, "demo directory")
-    manifest = {
-        "format": store.FORMAT_VERSION,
-        "suite": suite,
-        "tasks": task_ids,
-        "seed0": seed0,
-        "camera_rig": camera_rig,
-        "exact": exact,
-    }
+    manifest = {"suite": suite, "tasks": task_ids, **demo_generation(seed0, camera_rig, exact)}
     mpath = root / "manifest.json"
     if mpath.exists():
         old = store.read_json(mpath)
@@ -386,7 +397,10 @@ def generate_demos(
             for i in range(count):
                 if (task_id, f"v{v:02d}", f"i{i:04d}") in done:
                     continue
-                units.append((str(root), task_id, v, i, demo_seeds(seed0, v, i, max_attempts), camera_rig, exact))
+                seeds = demo_seeds(seed0, v, i, max_attempts)
+                if (first := seeds_like.get((task_id, v, i))) is not None:
+                    seeds = [first] + [x for x in seeds if x != first]
+                units.append((str(root), task_id, v, i, seeds, camera_rig, exact))
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []
     bar = tqdm(total=len(units), desc=f"demos {suite}", disable=not progress, unit="demo")
