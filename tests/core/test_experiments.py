@@ -37,6 +37,10 @@ tables:
     rows: [tuned]
     set: [data.demos_per_task=30]
     row_set: [data.demos_per_task=5, eval.episodes=2]
+  scaling:
+    rows: [few-demos, base-row]
+    scale_sets:
+      seeded: {few-demos: [data.demos_per_task=3]}
 scales:
   seeded:
     preset: small-trained
@@ -59,6 +63,10 @@ configs:
     paper: {table: t, row: r2}
     base: base-row
     ablate: [sgm]
+  few-demos:
+    paper: {table: scaling, row: r}
+    base: base-row
+    data: {demos_per_task: 2}
   tuned:
     paper: {table: ft, row: r}
     base: base-row
@@ -188,6 +196,22 @@ def test_table_sets_apply_to_rows_and_row_sets_not_to_their_init_runs(table_cata
     assert cfg.train.init_from == "entry:base-row"
     init = table_catalog.resolve("base-row", preset=jobs[0].resolved.preset, sets=jobs[0].resolved.init_sets)
     assert (init.config.data.demos_per_task, init.config.train.seed, init.config.eval.episodes) == (30, 3, 25)
+
+
+def test_a_scale_that_sets_what_tells_rows_apart_needs_scale_sets_or_is_refused(table_catalog, catalog, tmp_path):
+    jobs, _, _ = plan_jobs(table_catalog, "scaling", "unseeded")  # sets no demos per task: the rows' own
+    assert [j.resolved.config.data.demos_per_task for j in jobs] == [2, 100]
+    jobs, _, _ = plan_jobs(table_catalog, "scaling", "seeded", seeds=[3])
+    assert [j.resolved.config.data.demos_per_task for j in jobs] == [3, 100]
+    path = tmp_path / "flat.yaml"
+    path.write_text(textwrap.dedent(REGISTRY).replace("set: [train.steps=7,", "set: [data.demos_per_task=9, train.steps=7,")
+                    .replace("      seeded: {few-demos: [data.demos_per_task=3]}\n", "      unseeded: {few-demos: []}\n"))
+    flat = Catalog(catalog.pm, catalog.report, registry_path=path)
+    with pytest.raises(ConfigError, match="rows 'few-demos' and 'base-row' are the same run .* scale_sets.seeded"):
+        plan_jobs(flat, "scaling", "seeded")
+    path.write_text(textwrap.dedent(REGISTRY).replace("seeded: {few-demos:", "seeded: {tuned:"))
+    with pytest.raises(ConfigError, match=r"flat.yaml:\d+: table .scaling.: scale_sets.seeded: .tuned. is not a row"):
+        plan_jobs(Catalog(catalog.pm, catalog.report, registry_path=path), "scaling", "seeded")
 
 
 def _row(name: str, success: tuple[float, float], trans: tuple[float, float] | None = None) -> RowResult:

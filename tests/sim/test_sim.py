@@ -322,3 +322,17 @@ def test_perturbations():
     e.close()
     with pytest.raises(ValueError, match="size perturbations"):
         make_env("SA-PlugCharger-v1", perturb="ro_size")
+
+
+def test_a_table_whose_rows_train_on_more_demos_than_its_scale_makes_gets_them():
+    """The data-scaling rows at the cpu scale train on up to 320 demos per task, where the scale makes
+    64 (8 per variation, LiftPegUpright's one variation 64): the table generates enough for its
+    largest row, and only then, so that the other tables keep their demo sets (and run records)."""
+    from spatialactor_core.experiments.tables import _min_per_task
+    from spatialactor_core.sim.demos import demos_per_variation
+
+    assert _min_per_task("replayable", 8, 64, 64) == 64
+    assert _min_per_task("replayable", 8, 64, 320) == 320
+    assert demos_per_variation("SA-LiftPegUpright-v1", 8, 320) == 320 and demos_per_variation(TASK, 8, 320) == 40
+    assert _min_per_task("smoke", 1, None, 2) is None  # 8 colours x 1 are enough
+    assert _min_per_task("smoke", 1, None, 9) == 9

@@ -92,12 +92,20 @@ class TableSpec(FrozenModel):
     )
     set: tuple[str, ...] = Field((), description="`--set` assignments after the scale's, for the rows and the runs they start from.")
     row_set: tuple[str, ...] = Field((), description="`--set` assignments applied last, to the rows only.")
+    scale_sets: dict[str, dict[str, tuple[str, ...]]] = Field(
+        {}, description="Per scale, per row: `--set` assignments applied after `row_set`, for a row whose own setting "
+        "the scale's `set` overwrites (the data-scaling rows' demos per task).",
+    )
     paper_numbers: dict[str, tuple[float, ...]] = Field({}, description="The paper's numbers per row, one per column.")
     claims: tuple[ClaimSpec, ...] = ()
     replace: bool = False
 
     @model_validator(mode="after")
     def _claims_compare_rows(self) -> TableSpec:
+        for scale, rows in self.scale_sets.items():
+            for row in rows:
+                if row not in self.rows:
+                    raise ValueError(f"scale_sets.{scale}: {row!r} is not a row of the table ({', '.join(self.rows)})")
         for i, claim in enumerate(self.claims):
             for key in ("better", "than"):
                 if getattr(claim, key) not in self.rows:

@@ -76,12 +76,22 @@ def plan_jobs(
             )
         planned = [s for s in planned if s in set(seeds)]
     levels: list[str | None] = list(spec.eval_noise) if spec.train_noise == "matched" else [None]
+    row_scale_sets = spec.scale_sets.get(scale, {})
     jobs = []
     for seed in planned:
         seed_sets = [] if seed is None else [f"train.seed={seed}", f"eval.seeds=[{seed}]"]
         for name in spec.rows:
             for level in levels:
                 noise_sets = [] if level is None else [f"train.noise={level}", f"eval.noise={level}"]
-                resolved = catalog.resolve(name, preset=scale_spec.preset, sets=[*sets, *seed_sets, *noise_sets, *spec.row_set])
+                resolved = catalog.resolve(name, preset=scale_spec.preset,
+                                           sets=[*sets, *seed_sets, *noise_sets, *spec.row_set, *row_scale_sets.get(name, ())])
                 jobs.append(Job(name, seed, replace(resolved, init_sets=tuple(sets + seed_sets)), level))
+    seen: dict[tuple[str, str | None], str] = {}
+    for job in jobs:
+        if (other := seen.setdefault((job.resolved.hash, job.noise), job.row)) != job.row:
+            raise ConfigError(
+                f"table {table!r} at scale {scale!r}: rows {other!r} and {job.row!r} are the same run (config hash "
+                f"{job.resolved.hash}): the scale's set overwrites what tells them apart; give the rows their settings "
+                f"under scale_sets.{scale} of the table"
+            )
     return jobs, spec, scale_spec

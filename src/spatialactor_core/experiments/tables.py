@@ -22,6 +22,18 @@ from .runs import ensure_demos, run_row
 __all__ = ["reproduce_table"]
 
 
+def _min_per_task(suite: str, per_variation: int, min_per_task: int | None, demos_needed: int) -> int | None:
+    """The scale's ``min_demos_per_task``, raised to the most demos a row trains on per task where
+    some task of the suite would otherwise have fewer (a data-scaling row beyond the scale's demos)."""
+    from ..sim.demos import demos_per_variation
+    from ..sim.tasks import TASKS
+    from ..suites import suite_task_ids
+
+    short = [t for t in suite_task_ids(suite)
+             if demos_per_variation(t, per_variation, min_per_task) * TASKS[t].NUM_VARIATIONS < demos_needed]  # fmt: skip
+    return max(min_per_task or 0, demos_needed) if short else min_per_task
+
+
 def reproduce_table(
     catalog: Catalog,
     table: str,
@@ -54,11 +66,12 @@ def reproduce_table(
     suites = {j.resolved.config.data.suite for j in jobs}
     if len(suites) != 1:
         raise ConfigError(f"table {table!r}: rows train on different suites {sorted(suites)}; a fair table needs one")
+    suite = suites.pop()
     demos_needed = max(j.resolved.config.data.demos_per_task for j in jobs)
     per_variation = scale_spec.demos_per_variation or max(1, math.ceil(demos_needed / 4))
     book = None if records is None else RunRecords(Path(records))
-    data_dir = ensure_demos(suites.pop(), per_variation, data_root, workers, min_per_task=scale_spec.min_demos_per_task,
-                            records=book)  # fmt: skip
+    data_dir = ensure_demos(suite, per_variation, data_root, workers, records=book,
+                            min_per_task=_min_per_task(suite, per_variation, scale_spec.min_demos_per_task, demos_needed))
     offline_data = None
     if scale_spec.heldout_per_variation:
         eval_suites = {j.resolved.config.eval.suite for j in jobs}

@@ -41,7 +41,7 @@ from ..seeds import demo_seeds
 from ..suites import suite_task_ids
 from . import episode_store as store
 
-__all__ = ["DemoEnv", "demo_generation", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
+__all__ = ["DemoEnv", "demo_generation", "demos_per_variation", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
 
 
 def reset_options(variation: int | None, exact: bool) -> dict[str, Any]:
@@ -291,6 +291,15 @@ def require_tasks(task_ids: list[str], suite: str) -> None:
                          f"{', '.join(sorted(TASKS))}")  # fmt: skip
 
 
+def demos_per_variation(task_id: str, per_variation: int, min_per_task: int | None = None) -> int:
+    """Demos :func:`generate_demos` makes per variation of ``task_id``: ``per_variation``, or more
+    where ``min_per_task`` asks for more than ``per_variation`` times the task's variations."""
+    from .tasks import TASKS
+
+    num_variations = TASKS[task_id].NUM_VARIATIONS
+    return per_variation if min_per_task is None else max(per_variation, -(-min_per_task // num_variations))
+
+
 def demo_generation(seed0: int = 0, camera_rig: dict | None = None, exact: bool = True) -> dict[str, Any]:
     """The generation fields :func:`generate_demos` writes into a demo set's manifest: ``format``,
     ``seed0``, ``camera_rig`` and ``exact`` (what a dataset's fingerprint and recipe cover)."""
@@ -390,7 +399,7 @@ def generate_demos(
     units = []
     for task_id in task_ids:
         num_variations = TASKS[task_id].NUM_VARIATIONS
-        count = per_variation if min_per_task is None else max(per_variation, -(-min_per_task // num_variations))
+        count = demos_per_variation(task_id, per_variation, min_per_task)
         for v in range(num_variations):
             if variations is not None and v not in variations:
                 continue
