@@ -3,7 +3,8 @@
 # 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
 # table's runs of that seed split over two single-threaded processes and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
-# finished runs and evaluations; "interim" until the last seed). Every step resumes: re-run after a
+# finished runs and evaluations; "interim" until the last seed), and last the paper's other tables
+# (backbone, view, data_scaling, fewshot) from training seed 0 alone. Every step resumes: re-run after a
 # kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
 # three tables is about 20 runs: at ~25 min per run (Intel Xeon) ~4 hours on two cores; on an AMD
 # EPYC (Zen 1) 30-50 min of training per run (1.7-3.3 s per step, the entangled baseline fastest)
@@ -76,4 +77,30 @@ for seed in $SEEDS; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
       --seeds "${done_seeds[@]}"
   done
+done
+
+# then the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
+# that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
+# (one camera), 4 for data_scaling (16 to 320 demos per task; its 320-per-task demos first, ~30
+# minutes), 2 pre-training runs on the core suite and 2 fine-tuning runs for fewshot. (depth_expert
+# is left out: at this scale only the Depth-Anything-V2 expert is pre-trained, a frozen random
+# ZoeDepth would compare nothing; benchmarks/results/depth_expert.md compares the experts offline.)
+ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot}
+for table in $ONCE_TABLES; do
+  case $table in
+    data_scaling) $SA demos --suite replayable --per-variation 8 --min-per-task 320 --out "$DATA/replayable-pv8-pt320" \
+                    --workers 2 --like "$RECORDS" ;;
+    fewshot) $SA demos --suite core --per-variation 8 --min-per-task 64 --out "$DATA/core-pv8-pt64" --workers 2 \
+               --like "$RECORDS"
+             $SA demos --suite fewshot_novel --per-variation 1 --seed 20000000 --out "$DATA/fewshot_novel-pv1-heldout" \
+               --workers 2 --like "$RECORDS" ;;
+  esac
+  pids=()
+  for shard in 0 1; do
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds 0 --shard "$shard/2" \
+      --records "$RECORDS" >"$LOGS/$table-seed0-shard$shard.log" 2>&1 &
+    pids+=($!)
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+  $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
 done
