@@ -385,3 +385,16 @@ def test_weights_digests_cover_the_weight_files_only(tmp_path):
     assert weights_digests(Resolver(), pipeline) == before and set(before) == {"my-expert"}
     (expert / "model.safetensors").write_bytes(b"other weights")
     assert weights_digests(Resolver(), pipeline) != before
+
+
+@pytest.mark.parametrize("scale", ["cpu", "paper"])
+def test_every_table_of_the_registry_plans_distinct_runs_at_the_cpu_and_paper_scales(catalog, scale):
+    """No table of registry.yaml shows one run as two rows at the scales its numbers come from (the
+    cpu scale's 64 demos per task once made the five data-scaling rows one run)."""
+    seeds = [0] if scale == "cpu" else None  # the paper scale trains each row once
+    for table in catalog.registry_file.tables:
+        jobs, _, _ = plan_jobs(catalog, table, scale, seeds)  # refuses two rows that are one run
+        assert len({(j.resolved.hash, j.noise) for j in jobs}) == len(jobs), table
+    jobs, _, _ = plan_jobs(catalog, "data_scaling", scale, seeds)
+    demos = [j.resolved.config.data.demos_per_task for j in jobs]
+    assert demos == sorted(demos) and demos[-1] == 5 * demos[2]  # the paper's 25 / 50 / 100 / 200 / 500
