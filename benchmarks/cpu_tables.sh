@@ -51,13 +51,11 @@ if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
     --scenes 100 --arm-poses 2 --views front,left_shoulder,right_shoulder,wrist --size 128 --pose-jitter 0.04 \
     --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
 fi
-# training demos, and the held-out demos of the keyframe errors (generated here, before the shards
-# start, so that two processes never write one demo set), from the seeds the records' demos were made
-# of (`--like`: a plan that failed on their machine may succeed on this one, or the other way round)
-$SA demos --suite replayable --per-variation 8 --min-per-task 64 --out "$DATA/replayable-pv8-pt64" --workers 2 \
-  --like "$RECORDS"
-$SA demos --suite replayable --per-variation 1 --seed 20000000 --out "$DATA/replayable-pv1-heldout" --workers 2 \
-  --like "$RECORDS"
+# the training demos and the held-out demos of the keyframe errors (the three tables share them),
+# generated here, before the shards start, so that two processes never write one demo set; from the
+# seeds the records' demos were made of (a plan that failed on their machine may succeed on this one,
+# or the other way round)
+$SA reproduce ablation --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
 
 # seed by seed: every table's seed-0 runs first, then its table (marked interim), then seed 1, ...
 done_seeds=()
@@ -87,14 +85,7 @@ done
 # ZoeDepth would compare nothing; benchmarks/results/depth_expert.md compares the experts offline.)
 ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot}
 for table in $ONCE_TABLES; do
-  case $table in
-    data_scaling) $SA demos --suite replayable --per-variation 8 --min-per-task 320 --out "$DATA/replayable-pv8-pt320" \
-                    --workers 2 --like "$RECORDS" ;;
-    fewshot) $SA demos --suite core --per-variation 8 --min-per-task 64 --out "$DATA/core-pv8-pt64" --workers 2 \
-               --like "$RECORDS"
-             $SA demos --suite fewshot_novel --per-variation 1 --seed 20000000 --out "$DATA/fewshot_novel-pv1-heldout" \
-               --workers 2 --like "$RECORDS" ;;
-  esac
+  $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
   pids=()
   for shard in 0 1; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds 0 --shard "$shard/2" \

@@ -27,6 +27,9 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     common = ["--registry", str(path), "reproduce", "e2e", "--scale", "e2e", "--data-root", str(tmp_path / "data"),
               "--runs", str(tmp_path / "runs"), "--results", str(tmp_path / "results"), "--workers", "1"]  # fmt: skip
 
+    assert main([*common, "--demos-only"]) == 0  # the demo sets, generated before shards start
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["smoke-pv1", "smoke-pv1-heldout"]
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("rvt2-baseline-*"))
     assert main([*common, "--shard", "1/2"]) == 0  # the seed-1 run only
     assert "shard 1/2 of e2e done" in capsys.readouterr().out
     runs = sorted(p.name for p in (tmp_path / "runs").glob("rvt2-baseline-*"))

@@ -49,27 +49,3 @@ def test_demos_are_exact_unless_asked_otherwise(flags, exact, monkeypatch, tmp_p
     assert args.func(args) == 0
     assert seen["exact"] is exact
 
-
-def test_demos_like_a_records_directory_follow_its_seeds_and_name_a_missing_one(monkeypatch, tmp_path, capsys):
-    from spatialactor_core.experiments.records import RunRecords
-    from spatialactor_core.sim.demos import demo_generation
-
-    seen = {}
-
-    def fake_generate(*args, **kwargs):
-        seen.update(kwargs)
-        return {"episodes": 0}
-
-    monkeypatch.setattr("spatialactor_core.sim.demos.generate_demos", fake_generate)
-    out = ["--suite", "smoke", "--per-variation", "1", "--out", str(tmp_path / "d")]
-    args = _parser().parse_args(["demos", *out, "--like", str(tmp_path / "nowhere")])
-    assert args.func(args) == 2
-    assert "--like" in (err := capsys.readouterr().err) and "nowhere" in err and not seen
-    listing = {"manifest": demo_generation(7), "episodes": [["SA-PickColorCube-v1", "v03_i0001_s301002", 3]]}
-    RunRecords(tmp_path / "records").save_recipe(listing, "f" * 16)
-    args = _parser().parse_args(["demos", *out, "--seed", "7", "--like", str(tmp_path / "records")])
-    assert args.func(args) == 0
-    assert seen["seeds_like"] == {("SA-PickColorCube-v1", 3, 1): 301002}
-    args = _parser().parse_args(["demos", *out, "--like", str(tmp_path / "records")])  # seed0 0: not these demos
-    assert args.func(args) == 0
-    assert seen["seeds_like"] == {}

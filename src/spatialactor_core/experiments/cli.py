@@ -36,9 +36,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
-        seeds=args.seeds, records=args.records,
+        seeds=args.seeds, records=args.records, demos_only=args.demos_only,
     )  # fmt: skip
-    if path is None:
+    if args.demos_only:
+        print(f"the demos of {args.table} at scale {args.scale} are in {args.data_root}")
+    elif path is None:
         print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
     else:
         print(path.read_text())
@@ -62,4 +64,7 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--records", type=Path, default=None, metavar="DIR",
                    help="Run records to re-use and extend (small json files, meant for git): a campaign that spans "
                         "machines carries its finished evaluations forward without checkpoints.")
+    p.add_argument("--demos-only", action="store_true",
+                   help="Generate (or complete) the table's demo sets, training and held-out, and stop: before "
+                        "shards start, so that two processes never write one demo set.")
     p.set_defaults(func=cmd_reproduce)

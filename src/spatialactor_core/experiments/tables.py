@@ -47,6 +47,7 @@ def reproduce_table(
     shard: tuple[int, int] = (0, 1),
     seeds: Sequence[int] | None = None,
     records: Path | None = None,
+    demos_only: bool = False,
 ) -> Path | None:
     """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
 
@@ -57,7 +58,8 @@ def reproduce_table(
     and judges no claim: one seed has no spread to judge by. With ``records`` (a directory of
     :class:`~.records.RunRecords`, e.g. committed by an earlier machine) recorded evaluations of the
     same runs are re-used and new ones are recorded there (the table says how many were re-used),
-    and missing demos are generated from the seeds the records' demos were made of.
+    and missing demos are generated from the seeds the records' demos were made of. With
+    ``demos_only`` the table's demo sets are generated (or completed) and nothing else is done.
 
     Raises:
         ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
@@ -79,6 +81,8 @@ def reproduce_table(
             raise ConfigError(f"table {table!r}: rows evaluate on different suites {sorted(eval_suites)}")
         offline_data = ensure_demos(eval_suites.pop(), scale_spec.heldout_per_variation, data_root, workers, heldout=True,
                                     records=book)  # fmt: skip
+    if demos_only:
+        return None
     noises = spec.eval_noise
     index, count = shard
     results = [

@@ -45,21 +45,12 @@ def cmd_demos(args: argparse.Namespace) -> int:
     if args.workers < 1:
         return _error(f"--workers must be >= 1, got {args.workers}")
     from ..outdirs import check_output_dir
-    from .demos import demo_generation, generate_demos
+    from .demos import generate_demos
 
     try:
         check_output_dir(args.out, "--out")
-        seeds_like = None
-        if args.like is not None:
-            from ..experiments.records import RunRecords
-
-            if not Path(args.like).is_dir():
-                return _error(f"--like {args.like}: no such run-records directory")
-            seeds_like = RunRecords(Path(args.like)).demo_seeds(demo_generation(args.seed, exact=not args.no_exact))
-            print(f"--like {args.like}: {len(seeds_like)} recorded demos of this generation to follow", file=sys.stderr)
         summary = generate_demos(args.suite, args.per_variation, args.out, workers=args.workers, seed0=args.seed,
-                                 min_per_task=args.min_per_task, exact=not args.no_exact,
-                                 seeds_like=seeds_like)  # fmt: skip
+                                 min_per_task=args.min_per_task, exact=not args.no_exact)  # fmt: skip
     except (ValueError, SpatialActorError) as e:
         return _error(str(e))
     print(json.dumps(summary, indent=2))
@@ -177,9 +168,6 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-exact", action="store_true",
                    help="skip the scene rebuild at every reset (~0.2 s per demo faster; the demos then depend on "
                         "how they fell to workers, so two runs of the command may differ slightly)")
-    p.add_argument("--like", metavar="RECORDS", default=None,
-                   help="a run-records directory (reproduce --records): make the demos its records were made on, "
-                        "trying their seeds first (where a plan fails or succeeds otherwise on this machine)")
     p.set_defaults(func=cmd_demos)
 
     e = subparsers.add_parser(
