@@ -9,7 +9,13 @@ presets:
   # to what trains on 2 CPU cores: 4 views of 128x128, a few million trainable parameters. A kind
   # `kinds:` does not list (a plugin's) takes the settings its own tiny() sets (`unlisted_kinds`).
   tiny:
-    model: {width: 96, heads: 4, view_layers: 2, scene_layers: 2, ffn_mult: 2, neck_width: 48, dropout: 0.0}
+    # text_condition add: the instruction's mean token is also added to every visual token. The
+    # paper's towers arrive pre-trained and aligned (CLIP); trained from scratch here, the cpu-scale
+    # models that met the instruction only in the scene-level attention ignored it (another colour
+    # word moved their point by 0.0 cm, benchmarks/results/language_probe.md) and failed on the
+    # wrong object; with it the same run scored 56.7 % instead of 40 %.
+    model: {width: 96, heads: 4, view_layers: 2, scene_layers: 2, ffn_mult: 2, neck_width: 48, dropout: 0.0,
+            text_condition: add}
     unlisted_kinds: tiny
     kinds:
       # The text towers are trained here, not frozen as in RVT-2: RVT-2 freezes CLIP's pre-trained

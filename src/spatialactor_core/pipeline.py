@@ -92,6 +92,9 @@ class SpatialActorPolicy(nn.Module):
         )
         self.proprio = nn.Sequential(nn.Linear(m.proprio_dim, m.width), nn.GELU(), nn.Linear(m.width, m.width))
         self.text_proj = nn.Linear(semantic.text_dim, m.width)
+        self.text_condition = (
+            nn.Sequential(nn.Linear(m.width, m.width), nn.GELU(), nn.Linear(m.width, m.width)) if m.text_condition == "add" else None
+        )
         self.transformer = SpatialTransformer(
             m.width, m.heads, m.view_layers, m.scene_layers, m.ffn_mult, m.dropout
         )
@@ -147,16 +150,19 @@ class SpatialActorPolicy(nn.Module):
         grid = self.neck(semantic, fused)  # (B*V, D, h, w)
         h, w = grid.shape[-2:]
 
-        tokens = rearrange(grid, "n d h w -> n (h w) d")  # (B*V, L, D)
-        points = token_points(xyz, depth > 0, (h, w))  # (B*V, L, 3)
-        prop = self.proprio(obs.proprio)  # (B, D)
-        tokens = tokens + prop.repeat_interleave(v, dim=0)[:, None]  # (B*V, L, D)
-        tokens = self.posenc(tokens, points, (h, w))  # (B*V, L, D)
-        rotary = self.posenc.qk_rotary(points, self.transformer.head_dim)
-
         text, text_mask = self.semantic.encode_text(obs.instruction, obs.rgb.device)  # (B, T, Dt)
         limit = self.config.model.text_max_length
         text, text_mask = self.text_proj(text[:, :limit]), text_mask[:, :limit]  # (B, T, D)
+
+        tokens = rearrange(grid, "n d h w -> n (h w) d")  # (B*V, L, D)
+        points = token_points(xyz, depth > 0, (h, w))  # (B*V, L, 3)
+        cond = self.proprio(obs.proprio)  # (B, D)
+        if self.text_condition is not None:
+            real = text_mask[..., None].to(text.dtype)  # (B, T, 1)
+            cond = cond + self.text_condition((text * real).sum(1) / real.sum(1).clamp(min=1))  # (B, D)
+        tokens = tokens + cond.repeat_interleave(v, dim=0)[:, None]  # (B*V, L, D)
+        tokens = self.posenc(tokens, points, (h, w))  # (B*V, L, D)
+        rotary = self.posenc.qk_rotary(points, self.transformer.head_dim)
 
         tokens = rearrange(tokens, "(b v) l d -> b v l d", b=b)  # (B, V, L, D)
         tokens = self.transformer(tokens, text, text_mask, rotary)  # (B, V, L, D)

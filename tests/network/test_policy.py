@@ -3,6 +3,8 @@ should, and the model can fit a small batch."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -52,6 +54,7 @@ VARIANTS = {
     "qk_rotary": {"posenc": Rotary3DConfig(mode="qk")},
     "learned2d": {"posenc": Learned2DConfig()},
     "no_posenc": {"posenc": NoPositionEncodingConfig()},
+    "text_add": {"model": tiny_model_config(text_condition="add")},
     "entangled": {
         "geometry": EntangledEncoderConfig.tiny(),
         "semantic": ConvSemanticConfig(image_features=False),
@@ -78,6 +81,20 @@ def test_pipeline_variant_trains_every_trainable_parameter(name: str) -> None:
     action = policy.predict(obs)
     assert action.xyz.shape == (2, 3) and action.quat.shape == (2, 4)
     assert policy.training  # predict restores the mode
+
+
+@pytest.mark.parametrize(("condition", "reaches"), [("attention", False), ("add", True)])
+def test_the_instruction_reaches_the_visual_tokens_before_attention_only_when_added(condition, reaches) -> None:
+    """With no transformer block, the visual tokens see the instruction only through
+    ``model.text_condition="add"``; with the paper's "attention" it joins the scene-level attention alone."""
+    torch.manual_seed(0)
+    model = tiny_model_config(view_layers=0, scene_layers=0, text_condition=condition)
+    policy = build_policy(tiny_pipeline_config(model=model), REGISTRY).eval()
+    obs = replace(tiny_observation(B=2), instruction=["pick up the red cube"] * 2)
+    other = replace(obs, instruction=["pick up the blue cube"] * 2)
+    with torch.no_grad():
+        a, b = policy.encode(policy.check_observation(obs)), policy.encode(policy.check_observation(other))
+    assert (a - b).abs().amax().item() > 1e-4 if reaches else torch.equal(a, b)
 
 
 def test_frozen_expert_stays_in_eval_mode_and_sees_no_autograd() -> None:

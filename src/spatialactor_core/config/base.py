@@ -186,6 +186,12 @@ class ModelConfig(FrozenModel):
     neck_width: PositiveInt = Field(256, strict=True, description="Channels of the FPN that merges the pyramids.")
     proprio_dim: PositiveInt = Field(PROPRIO_DIM, strict=True, description="Size P of the proprioceptive vector.")
     text_max_length: PositiveInt = Field(77, strict=True, description="Instruction tokens kept.")
+    text_condition: Literal["attention", "add"] = Field(
+        "attention",
+        description="How the instruction reaches the visual tokens: 'attention', only through the scene-level "
+        "self-attention its tokens join (the paper); 'add', also its mean token through an MLP added to every "
+        "visual token before the transformer, as the proprioception is.",
+    )
     workspace_bounds: tuple[tuple[FiniteFloat, FiniteFloat, FiniteFloat], tuple[FiniteFloat, FiniteFloat, FiniteFloat]] = Field(
         DEFAULT_WORKSPACE_BOUNDS,
         description="Axis-aligned (min xyz, max xyz) of the workspace in the robot-base frame (the frame of "

@@ -183,6 +183,10 @@ class KeyframeDataset(Dataset):
             )
         return cls(root, tasks=tasks, demos_per_task=data.demos_per_task, views=views)
 
+    def keyframe_index(self) -> list[tuple[str, str, int]]:
+        """``(task, instruction, keyframe index within its demo)`` of every item, in item order."""
+        return [(str(meta["task"]), str(meta["instruction"]), k) for _, k, meta in self._items]
+
     def target_positions(self) -> list[tuple[str, np.ndarray]]:
         """``(task, target_xyz)`` of every keyframe, read without the images."""
         import h5py
