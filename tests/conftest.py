@@ -38,6 +38,25 @@ def device(request: pytest.FixtureRequest) -> str:
     return request.config.getoption("--device")
 
 
+@pytest.fixture
+def load_benchmark(monkeypatch: pytest.MonkeyPatch):
+    """``load_benchmark("name")``: ``benchmarks/name.py`` as a module (benchmarks are scripts, not a
+    package), with ``benchmarks/`` on ``sys.path`` for the imports between them (undone after)."""
+    import importlib.util
+    from pathlib import Path
+
+    benchmarks = Path(__file__).resolve().parents[1] / "benchmarks"
+    monkeypatch.syspath_prepend(str(benchmarks))
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, benchmarks / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
 @pytest.fixture(scope="session")
 def catalog():
     """Every plugin that is installed (built-ins and the three plugin distributions)."""

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType
 
 import pytest
@@ -14,17 +12,10 @@ from spatialactor_core.render import VirtualViews
 from spatialactor_core.testing import tiny_batch
 from spatialactor_core.workspace import DEFAULT_WORKSPACE_BOUNDS
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
 @pytest.fixture
-def bench(monkeypatch: pytest.MonkeyPatch) -> ModuleType:
-    """``benchmarks/expert_views.py`` as a module (benchmarks are scripts, not a package)."""
-    monkeypatch.syspath_prepend(str(BENCHMARKS))  # for its `from depth_expert import ...`; undone after
-    spec = importlib.util.spec_from_file_location("expert_views", BENCHMARKS / "expert_views.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(load_benchmark) -> ModuleType:
+    """``benchmarks/expert_views.py`` (which imports ``depth_expert`` beside it)."""
+    return load_benchmark("expert_views")
 
 
 def _scene() -> tuple:

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import ModuleType
@@ -18,15 +17,9 @@ from spatialactor_core.geometry import project_points
 
 from .synthetic import write_dataset
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
 @pytest.fixture
-def bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("semantic_pretrain", BENCHMARKS / "semantic_pretrain.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(load_benchmark) -> ModuleType:
+    return load_benchmark("semantic_pretrain")
 
 
 def test_crops_are_centred_on_the_second_keyframes_target(bench: ModuleType, tmp_path: Path) -> None:
