@@ -25,7 +25,7 @@ from ..interfaces.types import Observation
 from ..sensors import raw_to_observation
 from ..suites import suite_task_ids
 
-__all__ = ["DatasetError", "KeyframeDataset", "collate"]
+__all__ = ["DatasetError", "KeyframeDataset", "collate", "generation_of"]
 
 
 class DatasetError(SpatialActorError, FileNotFoundError):
@@ -81,7 +81,7 @@ class KeyframeDataset(Dataset):
         if not self.root.is_dir():
             raise DatasetError(f"dataset directory {self.root} does not exist")
         manifest = _read_manifest(self.root)  # a corrupt manifest is named now, not skipped by the fingerprint
-        self._generation_fields = {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
+        self._generation_fields = generation_of(manifest)
         episodes = sorted(
             (p.parent for p in (self.root / "episodes").glob("*/*/meta.json") if not p.parent.name.startswith(".tmp-")),
             key=_episode_order,
@@ -278,6 +278,13 @@ _FIXED = {"intrinsics": (3, 3), "cam_to_world": (4, 4), "target_xyz": (3,), "tar
 """Trailing shapes that never vary (after the view axis for the cameras)."""
 
 REGENERATE = "delete the episode directory and re-run `spatialactor demos` to regenerate it"
+
+
+def generation_of(manifest: dict[str, Any]) -> dict[str, Any]:
+    """The generation fields of a demo set's manifest (``format``, ``seed0``, ``camera_rig``,
+    ``exact``): what its :attr:`~KeyframeDataset.fingerprint` and :attr:`~KeyframeDataset.recipe`
+    cover, and what run records compare to tell two machines' demo sets apart."""
+    return {k: manifest.get(k) for k in ("format", "seed0", "camera_rig", "exact")}
 
 
 def _read_manifest(root: Path) -> dict[str, Any]:

@@ -143,9 +143,11 @@ class RunRecords:
         when no listing matches. :func:`~spatialactor_core.sim.demos.generate_demos` tries these
         seeds first (``seeds_like``), so that a machine on which a borderline plan fails or succeeds
         otherwise still makes the demos the records name."""
+        from ..data.dataset import generation_of
+        from ..sim.episode_store import parse_episode_name
+
         root = Path(self.root)
-        keys = ("format", "seed0", "camera_rig", "exact")
-        wanted = {k: generation.get(k) for k in keys}
+        wanted = generation_of(generation)
         best: tuple[int, str, list] | None = None
         for path in sorted((root / "recipes").glob("r*.json")):
             try:
@@ -153,7 +155,7 @@ class RunRecords:
                 manifest, episodes = saved["manifest"], saved["episodes"]
             except (json.JSONDecodeError, KeyError, TypeError) as e:
                 raise ConfigError(f"{path}: not a readable recipe listing ({e}); delete it or restore it from git") from None
-            if {k: manifest.get(k) for k in keys} != wanted:
+            if generation_of(manifest) != wanted:
                 continue
             rid = path.stem[1:]
             uses = sum(1 for d in root.glob(f"*-r{rid}") if d.is_dir()) + sum(1 for _ in root.glob(f"*/offline-*-r{rid}.json"))
@@ -163,7 +165,10 @@ class RunRecords:
             return {}
         seeds = {}
         for task, name, *_ in best[2]:
-            variation, slot, seed = _parse_episode_name(name)
+            try:
+                variation, slot, seed = parse_episode_name(name)
+            except ValueError as e:
+                raise ConfigError(f"recipe listing r{best[1]}: {e}") from None
             seeds[(task, variation, slot)] = seed
         return seeds
 
@@ -203,17 +208,6 @@ class RunRecords:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
         return path
-
-
-def _parse_episode_name(name: str) -> tuple[int, int, int]:
-    """``(variation, slot, seed)`` of a demo's name ``v<variation>_i<slot>_s<seed>``."""
-    try:
-        v, i, s = name.split("_")
-        if (v[:1], i[:1], s[:1]) != ("v", "i", "s"):
-            raise ValueError
-        return int(v[1:]), int(i[1:]), int(s[1:])
-    except ValueError:
-        raise ConfigError(f"recipe listing: {name!r} is not a demo name (v<variation>_i<slot>_s<seed>)") from None
 
 
 def _stamped(provenance: dict[str, Any]) -> dict[str, Any]:

@@ -46,6 +46,7 @@ __all__ = [
     "episode_dirs",
     "episode_name",
     "failure_path",
+    "parse_episode_name",
     "read_json",
     "rebuild_index",
     "remove_stale_tmp",
@@ -91,6 +92,18 @@ def _json_default(o: Any) -> Any:
 
 def episode_name(variation: int, slot: int, seed: int) -> str:
     return f"v{variation:02d}_i{slot:04d}_s{seed}"
+
+
+def parse_episode_name(name: str) -> tuple[int, int, int]:
+    """``(variation, slot, seed)`` of :func:`episode_name`'s ``v<variation>_i<slot>_s<seed>``.
+
+    Raises:
+        ValueError: naming ``name``, when it is not such a name.
+    """
+    parts = name.split("_")
+    if len(parts) == 3 and [p[:1] for p in parts] == ["v", "i", "s"] and all(p[1:].isdigit() for p in parts):
+        return int(parts[0][1:]), int(parts[1][1:]), int(parts[2][1:])
+    raise ValueError(f"{name!r} is not a demo name (v<variation>_i<slot>_s<seed>)")
 
 
 def failure_path(root: Path, task_id: str, variation: int, seed: int) -> Path:
