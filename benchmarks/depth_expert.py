@@ -88,8 +88,10 @@ def scene_indices(data: dict) -> list[np.ndarray]:
 
 def report_header(script: str, args: argparse.Namespace, argv: list[str] | None, card: dict) -> dict:
     """The command, machine and expert fields both expert benchmarks' reports open with."""
+    from spatialactor_core.experiments.report import command_line
+
     return {
-        "command": f"python benchmarks/{script} " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": command_line(f"benchmarks/{script}", argv),
         "machine": {"cpu": _cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()},
         "expert": str(args.expert),
         "expert_card": {k: card[k] for k in ("variant", "metrics", "command") if k in card},
@@ -106,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     args = heldout_parser(__doc__.splitlines()[0], scenes=10, name="depth_expert").parse_args(argv)
 
     from spatialactor_core.data.noise import apply_depth_noise
+    from spatialactor_core.experiments.report import write_report
     from spatialactor_core.interfaces.types import Observation
 
     from spatialactor_depth_anything.losses import depth_errors
@@ -186,9 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": time.perf_counter() - t0,
         "overall": overall, "per_task": per_task, "per_view": per_view,
     }  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(result, indent=1) + "\n")
-    args.out.with_suffix(".md").write_text(_markdown(result))
+    write_report(args.out, result, _markdown(result))
     print(_markdown(result))
     return 0
 

@@ -27,7 +27,6 @@ delta, and *empty* is the share of such pixels.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from dataclasses import replace
@@ -87,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     args = heldout_parser(__doc__.splitlines()[0], scenes=5, name="expert_views").parse_args(argv)
 
     from spatialactor_core.config.base import ModelConfig, VirtualViewsConfig
+    from spatialactor_core.experiments.report import write_report
     from spatialactor_core.sensors import raw_to_observation
 
     from spatialactor_depth_anything.losses import depth_errors
@@ -178,9 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": time.perf_counter() - t0,
         "overall": overall, "per_task": per_task, "per_view": per_view, "camera_space": camera_space,
     }  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(result, indent=1) + "\n")
-    args.out.with_suffix(".md").write_text(_markdown(result))
+    write_report(args.out, result, _markdown(result))
     print(_markdown(result))
     return 0
 

@@ -15,9 +15,6 @@ distance the other instructions move the point, and the share of them that leave
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -75,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     from spatialactor_core import Catalog
     from spatialactor_core.checkpoints import find_checkpoint, load_policy
     from spatialactor_core.data.dataset import KeyframeDataset
-    from spatialactor_core.experiments.report import machine
+    from spatialactor_core.experiments.report import command_line, machine, write_report
 
     cat = Catalog.discover()
     checkpoint = find_checkpoint(args.checkpoint)
@@ -84,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = probe(policy, dataset, args.keyframe)
     if not rows:
         raise SystemExit(f"{args.data}: no task with more than one instruction to swap")
-    command = "python " + shlex.join(["benchmarks/language_probe.py", *(argv if argv is not None else sys.argv[1:])])
+    command = command_line("benchmarks/language_probe.py", argv)
     report = {"command": command, "machine": machine(), "checkpoint": str(checkpoint), "data": str(args.data),
               "keyframe": args.keyframe, "rows": rows}  # fmt: skip
     lines = [
@@ -96,9 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         *(f"| {t} | {r['keyframes']} | {r['instructions']} | {r['own_error_cm']:.1f} | {r['moved_cm']:.1f} | {r['unmoved']:.0%} |"
           for t, r in rows.items()),
     ]  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    write_report(args.out, report, "\n".join(lines))
     print("\n".join(lines))
     return 0
 

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -164,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     from spatialactor_core import Catalog
     from spatialactor_core.data.dataset import KeyframeDataset
     from spatialactor_core.experiments import ensure_demos
+    from spatialactor_core.experiments.report import command_line, write_report
     from spatialactor_core.experiments.report import machine as _machine
     from spatialactor_core.offline import task_mean_errors
     from spatialactor_core.suites import suite_task_ids
@@ -177,12 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     points = [pt for name in args.variants for pt in curve(cat, name, VARIANTS[name], args, data, heldout)]
     resolved = cat.resolve(args.entry, preset=args.preset, sets=_budget(args))
     reference = task_mean_errors(KeyframeDataset.for_data(data, resolved.config.data), KeyframeDataset(heldout))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    command = "python " + shlex.join(["benchmarks/learning.py", *(argv if argv is not None else sys.argv[1:])])
+    command = command_line("benchmarks/learning.py", argv)
     report = {"command": command, "machine": _machine(), "entry": args.entry, "preset": args.preset,
               "suite": args.suite, "training_demos": str(data), "heldout_demos": str(heldout),
               "task_mean_reference": reference, "points": points}  # fmt: skip
-    args.out.with_suffix(".json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     md = (
         f"# Learning curves: {args.entry} ({args.preset}) on {args.suite}\n\n"
         f"`{command}` on {report['machine']}. Training demos: {args.demos_per_task} per task; held-out demos: "
@@ -190,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         f"success over {points[0]['episodes']} closed-loop episodes at each step.\n\n"
         + table(points, reference) + "\n"
     )
-    args.out.with_suffix(".md").write_text(md)
+    write_report(args.out, report, md)
     plot(points, reference, args.out.with_suffix(".png"))
     print(md)
     return 0

@@ -17,9 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import shlex
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from spatialactor_core import Catalog
+    from spatialactor_core.experiments.report import command_line, write_report
     from spatialactor_core.policy_io import LearnedPolicy
     from spatialactor_core.seeds import episode_seed
     from spatialactor_core.sim.demos import make_env, plan_keyframes
@@ -98,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             record[mode] = {"keyframes": steps, "status": "success" if env.success_once else status}
         episodes.append(record)
 
-    command = "python " + shlex.join(["benchmarks/oracle_handoff.py", *(argv if argv is not None else sys.argv[1:])])
+    command = command_line("benchmarks/oracle_handoff.py", argv)
     lines = [f"# Oracle hand-off: {args.task}", "", f"`{command}`", ""]
     for r in episodes:
         lines += [f"## Episode {r['episode']}: own loop {r['own']['status']}, hand-off {r['handoff']['status']}", "",
@@ -115,10 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     report = "\n".join(lines)
     print(report)
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"command": command, "episodes": episodes}
-        args.out.with_suffix(".json").write_text(json.dumps(payload, indent=2) + "\n")
-        args.out.with_suffix(".md").write_text(report)
+        write_report(args.out, {"command": command, "episodes": episodes}, report)
     return 0
 
 

@@ -14,9 +14,6 @@ stage could not even see.
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from spatialactor_core import Catalog
     from spatialactor_core.checkpoints import load_policy
     from spatialactor_core.data.dataset import KeyframeDataset
-    from spatialactor_core.experiments.report import machine
+    from spatialactor_core.experiments.report import command_line, machine, write_report
 
     cat = Catalog.discover()
     policy = load_policy(args.checkpoint, cat.components, cat.resolve_weights).eval()
@@ -69,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         e = np.asarray(values)
         rows[name] = {"mean_cm": 100 * e.mean(), "median_cm": 100 * np.median(e), "within_2cm": float((e <= 0.02).mean()),
                       "beyond_5cm": float((e > 0.05).mean()), "beyond_half_zoom": float((e > half).mean())}  # fmt: skip
-    command = "python " + shlex.join(["benchmarks/two_stage_errors.py", *(argv if argv is not None else sys.argv[1:])])
+    command = command_line("benchmarks/two_stage_errors.py", argv)
     report = {"command": command, "machine": machine(), "checkpoint": str(args.checkpoint), "data": str(args.data),
               "keyframes": len(indices), "half_zoom_m": half, "rows": rows}  # fmt: skip
     labels = {"coarse": "first stage", "fine": "second stage, centred on the first (the prediction)",
@@ -82,9 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         *(f"| {labels[k]} | {r['mean_cm']:.1f} | {r['median_cm']:.1f} | {r['within_2cm']:.0%} | {r['beyond_5cm']:.0%} | "
           f"{r['beyond_half_zoom']:.0%} |" for k, r in rows.items()),
     ]  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    write_report(args.out, report, "\n".join(lines))
     print("\n".join(lines))
     return 0
 

@@ -398,3 +398,27 @@ def test_every_table_of_the_registry_plans_distinct_runs_at_the_cpu_and_paper_sc
     jobs, _, _ = plan_jobs(catalog, "data_scaling", scale, seeds)
     demos = [j.resolved.config.data.demos_per_task for j in jobs]
     assert demos == sorted(demos) and demos[-1] == 5 * demos[2]  # the paper's 25 / 50 / 100 / 200 / 500
+
+
+def test_a_benchmark_report_is_written_whole_and_quotes_its_command(tmp_path, monkeypatch):
+    from spatialactor_core.experiments import report
+
+    out = tmp_path / "new" / "probe"
+    report.write_report(out, {"b": 1, "a": [0.5]}, "# probe")
+    assert json.loads(out.with_suffix(".json").read_text()) == {"a": [0.5], "b": 1}
+    assert out.with_suffix(".md").read_text() == "# probe\n"
+    assert sorted(p.name for p in out.parent.iterdir()) == ["probe.json", "probe.md"]  # no temporary left
+
+    real_write = Path.write_text
+
+    def killed(self, text, *a, **k):  # the process dies halfway through writing the new report
+        real_write(self, text[: len(text) // 2])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Path, "write_text", killed)
+    with pytest.raises(KeyboardInterrupt):
+        report.write_report(out, {"c": 2}, "# other")
+    monkeypatch.undo()
+    assert json.loads(out.with_suffix(".json").read_text()) == {"a": [0.5], "b": 1}
+    assert sorted(p.name for p in out.parent.iterdir()) == ["probe.json", "probe.md"]
+    assert report.command_line("benchmarks/x.py", ["--out", "a b"]) == "python benchmarks/x.py --out 'a b'"

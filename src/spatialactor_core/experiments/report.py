@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import shlex
+import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+from ..atomic import atomic_write_text
 from .rows import RowResult
 
-__all__ = ["format_offline", "format_rows", "machine", "plot_rows"]
+__all__ = ["command_line", "format_offline", "format_rows", "machine", "plot_rows", "write_report"]
 
 
 def format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str, tuple[float, ...]] | None = None) -> str:
@@ -54,6 +60,19 @@ def machine() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores"
+
+
+def command_line(script: str, argv: Sequence[str] | None = None) -> str:
+    """``python SCRIPT ARGS``: the command a benchmark's report quotes (``argv`` None: this process's)."""
+    return "python " + shlex.join([script, *(sys.argv[1:] if argv is None else argv)])
+
+
+def write_report(out: Path, payload: dict[str, Any], markdown: str) -> None:
+    """A benchmark's report: ``OUT.json`` (``payload``) and ``OUT.md``, each written atomically, the
+    folder created."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out.with_suffix(".json"), json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(out.with_suffix(".md"), markdown if markdown.endswith("\n") else markdown + "\n")
 
 
 def plot_rows(rows: list[RowResult], noises: tuple[str, ...], path: Path, *, title: str, reference_cm: float | None = None) -> None:

@@ -25,12 +25,10 @@ __all__ = ["reproduce_table"]
 def _min_per_task(suite: str, per_variation: int, min_per_task: int | None, demos_needed: int) -> int | None:
     """The scale's ``min_demos_per_task``, raised to the most demos a row trains on per task where
     some task of the suite would otherwise have fewer (a data-scaling row beyond the scale's demos)."""
-    from ..sim.demos import demos_per_variation
-    from ..sim.tasks import TASKS
+    from ..sim.demos import demos_per_task
     from ..suites import suite_task_ids
 
-    short = [t for t in suite_task_ids(suite)
-             if demos_per_variation(t, per_variation, min_per_task) * TASKS[t].NUM_VARIATIONS < demos_needed]  # fmt: skip
+    short = [t for t in suite_task_ids(suite) if demos_per_task(t, per_variation, min_per_task) < demos_needed]
     return max(min_per_task or 0, demos_needed) if short else min_per_task
 
 

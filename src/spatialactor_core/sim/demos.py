@@ -41,7 +41,7 @@ from ..seeds import demo_seeds
 from ..suites import suite_task_ids
 from . import episode_store as store
 
-__all__ = ["DemoEnv", "demo_generation", "demos_per_variation", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
+__all__ = ["DemoEnv", "demo_generation", "demos_per_task", "demos_per_variation", "generate_demos", "make_env", "plan_keyframes", "require_tasks", "reset_options"]
 
 
 def reset_options(variation: int | None, exact: bool) -> dict[str, Any]:
@@ -298,6 +298,14 @@ def demos_per_variation(task_id: str, per_variation: int, min_per_task: int | No
 
     num_variations = TASKS[task_id].NUM_VARIATIONS
     return per_variation if min_per_task is None else max(per_variation, -(-min_per_task // num_variations))
+
+
+def demos_per_task(task_id: str, per_variation: int, min_per_task: int | None = None) -> int:
+    """Demos :func:`generate_demos` makes of ``task_id`` in all: :func:`demos_per_variation` times
+    the task's variations."""
+    from .tasks import TASKS
+
+    return demos_per_variation(task_id, per_variation, min_per_task) * TASKS[task_id].NUM_VARIATIONS
 
 
 def demo_generation(seed0: int = 0, camera_rig: dict | None = None, exact: bool = True) -> dict[str, Any]:
