@@ -24,6 +24,10 @@ from .hookspecs import hookimpl
 __all__ = ["cmd_quickstart", "run_quickstart", "spatialactor_add_commands"]
 
 ENTRY = "spatialactor"
+# The quickstart's image size, below the tiny preset's 128 px: on 2 idle cores (AMD EPYC) 96 px ran
+# the whole quickstart in 11 minutes (a training step ~0.6 s) against 16.6 for 128 px (~1.1 s), and
+# scored 70 % against 75 % (benchmarks/results/quickstart_data.md). The cpu-scale tables keep 128 px.
+IMAGE_SIZE = 96
 
 
 def run_quickstart(
@@ -32,6 +36,7 @@ def run_quickstart(
     suite: str = "smoke",
     per_variation: int = 32,
     steps: int = 600,
+    image_size: int = IMAGE_SIZE,
     episodes: int = 20,
     seeds: tuple[int, ...] = (0,),
     workers: int = 2,
@@ -40,8 +45,9 @@ def run_quickstart(
 ) -> dict[str, Any]:
     """Run demos -> train -> evaluate (learned and random); return the summary table rows.
 
-    ``sets`` are ``path=value`` overrides of the entry's config (``--set``), applied after the
-    quickstart's own; the demos are rendered with the resolved model's cameras and image size.
+    ``image_size`` is the model's (and the demos') image side in pixels. ``sets`` are ``path=value``
+    overrides of the entry's config (``--set``), applied after the quickstart's own; the demos are
+    rendered with the resolved model's cameras and image size.
     """
     from .policy_io import LearnedPolicy, camera_rig_for, camera_rig_of
     from .sim.demos import generate_demos
@@ -51,14 +57,16 @@ def run_quickstart(
 
     cat = catalog or Catalog.discover()
     out = Path(out)
-    resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers, sets)
+    resolved = _checked_arguments(cat, out, suite, per_variation, steps, episodes, seeds, workers,
+                                  (f"model.image_size={image_size}", *sets))
     rig = camera_rig_for(resolved.config.pipeline.model)  # the demos are rendered as the model sees
     t0 = time.monotonic()
     print(f"[1/3] demonstrations: suite {suite!r}, {per_variation} per variation -> {out / 'demos'}")
     demos = generate_demos(suite, per_variation, out / "demos", workers=workers, camera_rig=rig)
     print(f"      {demos['episodes']} episodes on disk ({demos['failed_attempts']} failed attempts this run)")
 
-    print(f"[2/3] training {ENTRY} (preset tiny, {resolved.hash}) for {steps} steps")
+    print(f"[2/3] training {ENTRY} (preset tiny, {resolved.config.pipeline.model.image_size} px, {resolved.hash}) "
+          f"for {steps} steps")
     result = train(cat, resolved, data_dir=out / "demos", runs_dir=out / "runs", resume=True)
     first, last = result.losses[0]["total"], result.losses[-1]["total"]
     print(f"      loss {first:.3f} -> {last:.3f}; checkpoint {result.checkpoint}")
@@ -116,16 +124,15 @@ def _checked_arguments(
     check_output_dir(out, "quickstart --out")
     try:
         task_ids = suite_task_ids(suite)
-        from .sim.demos import require_tasks
+        from .sim.demos import demos_per_task, require_tasks
 
         require_tasks(task_ids, suite)
     except ValueError as exc:
         raise ConfigError(f"quickstart: {exc}") from None
-    from .sim.tasks import TASKS
 
     warmup = min(cat.config(ENTRY, preset="tiny").train.warmup_steps, steps)  # the preset's, within the budget
     # train on every demo generated (the preset's demos_per_task would drop some of them)
-    per_task = per_variation * max(TASKS[t].NUM_VARIATIONS for t in task_ids)
+    per_task = max(demos_per_task(t, per_variation) for t in task_ids)
     sets = [f"data.suite={suite}", f"data.demos_per_task={per_task}", f"train.steps={steps}",
             f"train.warmup_steps={warmup}", f"train.checkpoint_every={max(steps // 3, 1)}", f"eval.suite={suite}",
             f"eval.episodes={episodes}", f"eval.seeds={list(seeds)}", *extra_sets]  # fmt: skip
@@ -179,7 +186,8 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
     try:
         run_quickstart(
-            args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps, episodes=args.episodes,
+            args.out, suite=args.suite, per_variation=args.per_variation, steps=args.steps,
+            image_size=args.image_size, episodes=args.episodes,
             seeds=tuple(args.seeds), workers=args.workers, sets=tuple(args.set), catalog=catalog_from_args(args),
         )  # fmt: skip
     except ValueError as exc:
@@ -194,6 +202,8 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--suite", default="smoke", help="Task suite.")
     p.add_argument("--per-variation", type=int, default=32, help="Demonstrations per task variation.")
     p.add_argument("--steps", type=int, default=600, help="Training steps.")
+    p.add_argument("--image-size", type=int, default=IMAGE_SIZE,
+                   help=f"Image side of the model and its demos, pixels (default {IMAGE_SIZE}; the tiny preset's is 128).")
     p.add_argument("--episodes", type=int, default=20, help="Evaluation episodes per task and seed.")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="Evaluation seeds.")
     p.add_argument("--workers", type=int, default=2, help="Demo-generation processes.")

@@ -314,6 +314,13 @@ def test_quickstart_set_names_the_unknown_field_before_generating_demos(tmp_path
     assert not (tmp_path / "qs").exists()
 
 
+def test_quickstart_image_size_the_tokens_cannot_tile_is_refused_before_generating_demos(tmp_path, no_demos, capsys):
+    assert main(["quickstart", "--out", str(tmp_path / "qs"), "--image-size", "100"]) == 2
+    err = one_line(capsys.readouterr().err)
+    assert err.startswith("error: ") and "image_size=100 is not divisible by token_stride=8" in err
+    assert not (tmp_path / "qs").exists()
+
+
 # -- plugins -------------------------------------------------------------------------------------
 
 RAISING_REGISTER = GOOD_PLUGIN.replace(
