@@ -26,7 +26,8 @@ __all__ = ["cmd_quickstart", "run_quickstart", "spatialactor_add_commands"]
 ENTRY = "spatialactor"
 # The quickstart's image size, below the tiny preset's 128 px: on 2 idle cores (AMD EPYC) 96 px ran
 # the whole quickstart in 11 minutes (a training step ~0.6 s) against 16.6 for 128 px (~1.1 s), and
-# scored 70 % against 75 % (benchmarks/results/quickstart_data.md). The cpu-scale tables keep 128 px.
+# scored 75 % of 40 episodes against 72.5 % (benchmarks/results/quickstart_data.md). The cpu-scale
+# tables keep 128 px.
 IMAGE_SIZE = 96
 
 
