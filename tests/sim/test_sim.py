@@ -234,6 +234,19 @@ def test_exact_demos_do_not_depend_on_what_their_process_ran_before(tmp_path):
         (second / "keyframes.h5").read_bytes()).digest()
 
 
+def test_one_process_renders_each_demo_set_with_its_own_cameras(tmp_path):
+    """Demo envs are kept per process between calls; a second set with another rig (the quickstart's
+    96 px, then a table's default 128 px, in one process) gets its own cameras, not the first's."""
+    from spatialactor_core.data.dataset import KeyframeDataset
+    from spatialactor_core.sim.demos import generate_demos
+
+    small = {"width": 64, "height": 64}
+    generate_demos(TASK, 1, tmp_path / "small", variations=[0], progress=False, camera_rig=small)
+    generate_demos(TASK, 1, tmp_path / "default", variations=[0], progress=False)
+    assert KeyframeDataset(tmp_path / "small")[0]["rgb"].shape[-2:] == (64, 64)
+    assert KeyframeDataset(tmp_path / "default")[0]["rgb"].shape[-2:] == (128, 128)
+
+
 def test_demos_like_their_records_take_the_recorded_seeds_first(tmp_path):
     """A machine on which the first seed of a unit plans (where the records' machine failed it and
     took the next) still makes the records' demo: ``seeds_like`` puts the recorded seed first. Without

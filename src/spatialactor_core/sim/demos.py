@@ -183,7 +183,10 @@ class DemoEnv:
         self.env.close()
 
 
-_ENVS: dict[str, DemoEnv] = {}
+_ENVS: dict[tuple[str, str], DemoEnv] = {}
+"""This process's demo envs, by task and camera rig (:func:`_rig_key`): a process that generates
+demo sets of two rigs one after the other (the quickstart's 96 px, then a table's 128 px) must not
+render the second with the first's cameras."""
 
 SCRATCH_PREFIX = ".scratch-"
 """Name prefix of a worker's private scratch directory, ``.scratch-<pid>-*`` (see :meth:`DemoEnv.create`)."""
@@ -218,9 +221,10 @@ def _alive(pid: int) -> bool:
 
 
 def _get_env(task_id: str, scratch: Path, camera_rig: dict | None) -> DemoEnv:
-    if task_id not in _ENVS:
-        _ENVS[task_id] = DemoEnv.create(task_id, scratch, camera_rig)
-    return _ENVS[task_id]
+    key = (task_id, _rig_key(camera_rig))
+    if key not in _ENVS:
+        _ENVS[key] = DemoEnv.create(task_id, scratch, camera_rig)
+    return _ENVS[key]
 
 
 def _run_unit(args: tuple) -> dict[str, Any]:
@@ -450,16 +454,18 @@ def generate_demos(
     }
 
 
-def _same_rig(a: dict | None, b: dict | None) -> bool:
-    """Whether two rig specs (None: the default rig) build the same cameras; lists and tuples alike."""
+def _rig_key(rig: dict | None) -> str:
+    """The cameras a rig spec builds (None: the default rig), as one string; lists and tuples alike."""
     import dataclasses
 
     from .cameras import CameraRig
 
-    def key(rig: dict | None) -> str:
-        return json.dumps(dataclasses.asdict(CameraRig.coerce(rig)), sort_keys=True)
+    return json.dumps(dataclasses.asdict(CameraRig.coerce(rig)), sort_keys=True)
 
-    return key(a) == key(b)
+
+def _same_rig(a: dict | None, b: dict | None) -> bool:
+    """Whether two rig specs (None: the default rig) build the same cameras."""
+    return _rig_key(a) == _rig_key(b)
 
 
 def plan_keyframes(env, seed: int, variation: int | None, exact: bool = True) -> list:
