@@ -12,6 +12,7 @@ import contextlib
 import json
 import os
 import tempfile
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,19 @@ def _store_lock(tracking_uri: str) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def _run_exists(client: Any, run_id: str) -> bool:
+    """Whether the store behind ``client`` holds run ``run_id``."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        client.get_run(run_id)
+    except MlflowException as exc:
+        if exc.error_code == "RESOURCE_DOES_NOT_EXIST":
+            return False
+        raise
+    return True
+
+
 class Tracker:
     """One mlflow run: params, metrics, artifacts; a no-op when ``enabled`` is False (non-zero DDP ranks)."""
 
@@ -108,6 +122,11 @@ class Tracker:
                 exp_id = exp.experiment_id if exp else client.create_experiment(
                     experiment, artifact_location=artifact_location(tracking_uri)
                 )
+                if run_id is not None and not _run_exists(client, run_id):
+                    # a run directory moved here from another store: its checkpoint names a run this one lacks
+                    warnings.warn(f"mlflow run {run_id} (run {run_name!r}) is not in {tracking_uri}; "
+                                  "logging to a new run there", stacklevel=2)  # fmt: skip
+                    run_id = None
                 if run_id is None:
                     run = client.create_run(exp_id, run_name=run_name, tags=dict(tags))
                     self.run_id = run.info.run_id

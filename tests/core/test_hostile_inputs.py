@@ -182,6 +182,23 @@ def test_artifacts_stay_under_the_tracking_directory(tmp_path, monkeypatch):
     assert found == ["config.json", "results.md"]
 
 
+def test_a_run_directory_moved_from_another_store_logs_to_a_new_run(tmp_path):
+    """A finished run copied from another runs directory names an mlflow run this store lacks: its
+    evaluation logs to a new run, with a warning, instead of failing after the work is done."""
+    import sqlite3
+
+    from spatialactor_core.tracking import Tracker, default_tracking_uri
+
+    uri = default_tracking_uri(tmp_path / "runs")
+    Tracker(experiment="spatialactor", run_name="here", tracking_uri=uri, tags={})  # the store exists
+    with pytest.warns(UserWarning, match=r"mlflow run 26f70b3f \(run 'moved'\) is not in .*; logging to a new run"):
+        tracker = Tracker(experiment="spatialactor", run_name="moved", tracking_uri=uri, tags={}, run_id="26f70b3f")
+    assert tracker.run_id != "26f70b3f"
+    tracker.log_metrics({"eval/success_none": 0.5}, 1000)
+    db = sqlite3.connect(tmp_path / "runs" / "mlflow.db")
+    assert db.execute("select value from metrics where run_uuid = ?", (tracker.run_id,)).fetchall() == [(0.5,)]
+
+
 @pytest.mark.parametrize("uri", ["foo://bar", "not-a-store"])
 def test_a_bad_tracking_uri_is_one_line_error_before_training(tmp_path, monkeypatch, uri):
     from spatialactor_core.tracking import check_tracking_uri
