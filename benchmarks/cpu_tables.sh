@@ -39,7 +39,9 @@ WEIGHTS=${WEIGHTS:-benchmarks/weights}
 LOGS=${LOGS:-$RUNS/logs}
 RESULTS=${RESULTS:-benchmarks/results}
 RECORDS=${RECORDS:-$RESULTS/runs/cpu}
-TABLES=${TABLES:-ablation noise views}
+# views before noise: the views table says whether the cpu-scale tables should look through the
+# cameras or RVT-2's virtual views, so its first seed is wanted before more seeds of the others
+TABLES=${TABLES:-ablation views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
