@@ -42,6 +42,9 @@ presets:
     base: tiny
     kinds:
       depth_anything_v2: {variant: tiny, weights: {name: spatialactor-expert-tiny}}
+      # the depth_expert table's other expert, pre-trained the same way
+      # (`spatialactor pretrain-expert --kind zoedepth ... --out DIR/spatialactor-zoedepth-tiny`)
+      zoedepth: {variant: tiny, weights: {name: spatialactor-zoedepth-tiny}}
 
 # Paper tables that `spatialactor reproduce TABLE --scale S` runs: every row is an entry above or
 # below, trained with the same data, steps and seeds (the scale's settings apply to every row).
@@ -119,8 +122,12 @@ tables:
     row_set: [data.demos_per_task=10, eval.suite=fewshot_novel]  # the fine-tuning runs only
     paper_numbers: {rvt2-baseline-fewshot: [46.9], spatialactor-fewshot: [79.2]}
   depth_expert:
+    # The expert is there for noisy depth (SGM): both levels, each trained under its noise as the
+    # ablation table's runs (which this table's spatialactor rows are).
     paper: "none (project ablation: Depth-Anything-V2 vs ZoeDepth)"
     rows: [spatialactor, spatialactor-zoedepth]
+    eval_noise: [none, heavy]
+    train_noise: matched
   views:
     # What the networks look at: the four cameras, RVT-2's orthographic virtual views of their
     # point cloud, and the virtual views with the zoomed second stage. The paper follows RVT-2

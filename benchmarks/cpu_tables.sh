@@ -82,10 +82,15 @@ done
 # then the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
 # that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
 # (one camera), 4 for data_scaling (16 to 320 demos per task; its 320-per-task demos first, ~30
-# minutes), 2 pre-training runs on the core suite and 2 fine-tuning runs for fewshot. (depth_expert
-# is left out: at this scale only the Depth-Anything-V2 expert is pre-trained, a frozen random
-# ZoeDepth would compare nothing; benchmarks/results/depth_expert.md compares the experts offline.)
-ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot}
+# minutes), 2 pre-training runs on the core suite and 2 fine-tuning runs for fewshot, and 2 for
+# depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny expert is pre-trained
+# the same way first unless committed: benchmarks/results/depth_expert.md compares the two offline).
+ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot depth_expert}
+if [[ " $ONCE_TABLES " == *" depth_expert "* && ! -f "$WEIGHTS/spatialactor-zoedepth-tiny/model.safetensors" ]]; then
+  $SA pretrain-expert --suite core --kind zoedepth --out "$WEIGHTS/spatialactor-zoedepth-tiny" --variant tiny --steps 5000 \
+    --scenes 100 --arm-poses 2 --views front,left_shoulder,right_shoulder,wrist --size 128 --pose-jitter 0.04 \
+    --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
+fi
 for table in $ONCE_TABLES; do
   $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
   pids=()

@@ -74,7 +74,7 @@ def load_heldout(args: argparse.Namespace, size: int | None = None, views: tuple
     cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=1, size=size, views=views, heldout=True)
     render_cache(args.cache / args.suite, cfg)
     data = load_cache(args.cache / args.suite)
-    model = load_expert_checkpoint(args.expert, model_type="depth_anything")
+    model = load_expert_checkpoint(args.expert, model_type="zoedepth" if card.get("kind") == "zoedepth" else "depth_anything")
     rgb = torch.from_numpy(data["rgb"])  # (N, H, W, 3)
     gt = torch.from_numpy(data["depth_mm"].astype(np.float32) / 1000.0).clamp_min(0.0)  # (N, H, W)
     return card, data, model, rgb, gt
@@ -94,7 +94,7 @@ def report_header(script: str, args: argparse.Namespace, argv: list[str] | None,
         "command": command_line(f"benchmarks/{script}", argv),
         "machine": {"cpu": _cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()},
         "expert": str(args.expert),
-        "expert_card": {k: card[k] for k in ("variant", "metrics", "command") if k in card},
+        "expert_card": {k: card[k] for k in ("kind", "variant", "metrics", "command") if k in card},
         "expert_training_data": {k: card["data"].get(k) for k in ("suite", "renders", "scenes_per_task", "arm_poses",
                                                                      "views", "size", "pose_jitter", "seeds_rule")},
     }  # fmt: skip
@@ -203,7 +203,8 @@ def _markdown(r: dict) -> str:
         "",
         f"Command: `{r['command']}`  ",
         f"Machine: {r['machine']['cpu']} (torch {r['machine']['torch']}, {r['machine']['threads']} threads)  ",
-        f"Expert: `{r['expert']}`, variant `{card.get('variant')}`, {m.get('steps_done')} steps, "
+        f"Expert: `{r['expert']}`, kind `{card.get('kind', 'depth_anything_v2')}`, variant `{card.get('variant')}`, "
+        f"{m.get('steps_done')} steps, "
         f"{m.get('train_seconds')} s of training; trained by `{card.get('command')}`  ",
         f"Expert training data: suite `{d['suite']}`, {d['renders']} renders ({d['scenes_per_task']} scenes per task x "
         f"{d['arm_poses']} arm poses x {len(d['views'])} views, {d['size']} px, camera jitter {d['pose_jitter']} m); "

@@ -129,6 +129,48 @@ def test_saved_expert_reloads_identically_and_builds_as_depth_anything_v2(rgbd, 
         plugin.build_depth_anything_v2(DepthAnythingV2Config(variant="vits", weights=ref), ctx)
 
 
+def test_zoedepth_pretrains_and_reloads_as_a_zoedepth_expert(rgbd, tmp_path) -> None:
+    """``kind: zoedepth`` trains ZoeDepthForDepthEstimation (metric bins up to max_depth, BEiT's
+    normalisation) with the same losses; the saved directory builds as a ``zoedepth`` expert."""
+    from spatialactor_depth_anything import load_expert_checkpoint
+    from spatialactor_depth_anything.config import ZoeDepthConfig
+    from spatialactor_depth_anything.pretrain import build_depth_model
+
+    rgb, depth = rgbd
+    cfg = TrainConfig(kind="zoedepth", steps=20, **{**CFG, "input_size": 32, "max_depth": 4})
+    assert TrainConfig(kind="zoedepth").input_size == 128 and TrainConfig().input_size == 126
+    torch.manual_seed(cfg.seed)
+    fresh = build_depth_model("tiny", cfg.max_depth, "zoedepth")
+    assert [b["max_depth"] for b in fresh.config.bin_configurations] == [4.0]
+    before = _eval_loss(fresh, rgb, depth, cfg)
+    result = train_expert(rgb, depth, tmp_path / "zoe", cfg, progress=False)
+    after = _eval_loss(result["model"], rgb, depth, cfg)
+    assert after < 0.9 * before, (before, after)
+
+    loaded = load_expert_checkpoint(tmp_path / "zoe", model_type="zoedepth")
+    for (name, a), b in zip(result["model"].state_dict().items(), loaded.state_dict().values()):
+        torch.testing.assert_close(a, b, atol=0, rtol=0, msg=name)
+    # equal weights; the outputs of the two model objects agree to float rounding (1e-7 seen)
+    torch.testing.assert_close(predict_depth(loaded, rgb, 32), predict_depth(result["model"], rgb, 32), atol=1e-6, rtol=1e-6)
+    ctx = BuildContext(model=ModelConfig(width=96, heads=8, image_size=32), resolve_weights=lambda ref: ref.path)
+    ref = WeightsRef(name="pretrained-zoe", path=tmp_path / "zoe")
+    expert = plugin.build_zoedepth(ZoeDepthConfig(variant="tiny", layer_ids=(0, 4), weights=ref), ctx)
+    assert set(expert(rgb[:2].permute(0, 3, 1, 2).float() / 255)) == {"layer0", "layer4"} and expert.frozen
+    with pytest.raises(WeightsError, match="holds a 'zoedepth' checkpoint, expected depth_anything"):
+        plugin.build_depth_anything_v2(DepthAnythingV2Config(variant="tiny", weights=ref), ctx)
+
+
+def test_pretraining_config_refuses_a_variant_of_another_kind() -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="variant='nk' is not a depth_anything_v2 variant; known: tiny, vits"):
+        TrainConfig(variant="nk")
+    with pytest.raises(ValidationError, match="variant='vits' is not a zoedepth variant; known: tiny, nk"):
+        TrainConfig(kind="zoedepth", variant="vits")
+    with pytest.raises(ValidationError, match="input_size=126 is not a multiple of the patch size 16"):
+        TrainConfig(kind="zoedepth", input_size=126)
+
+
 def test_a_save_killed_half_way_leaves_no_half_written_model(tmp_path) -> None:
     """The final model is moved into the run directory file by file, config.json last: a save that
     dies after writing part of the model leaves the directory as it was, and no temporary files."""
@@ -188,7 +230,9 @@ def test_command_is_contributed_and_refuses_bad_input(tmp_path, capsys) -> None:
     parser = argparse.ArgumentParser()
     plugin.spatialactor_add_commands(subparsers=parser.add_subparsers())
     args = parser.parse_args(["pretrain-expert", "--suite", "core", "--out", str(tmp_path), "--steps", "7"])
-    assert args.steps == 7 and args.variant == "tiny" and callable(args.func)
+    assert args.steps == 7 and args.variant == "tiny" and args.kind == "depth_anything_v2" and callable(args.func)
+    assert main(["pretrain-expert", "--suite", "smoke", "--out", str(tmp_path), "--kind", "zoedepth", "--variant", "vits"]) == 2
+    assert "variant='vits' is not a zoedepth variant" in capsys.readouterr().err
     assert main(["pretrain-expert", "--suite", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown suite 'nope'" in capsys.readouterr().err
     assert main(["pretrain-expert", "--suite", "smoke", "--out", str(tmp_path), "--views", "front,top"]) == 2

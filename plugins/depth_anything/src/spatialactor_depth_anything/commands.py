@@ -21,6 +21,12 @@ from .config import SceneConfig, TrainConfig
 
 __all__ = ["add_pretrain_command", "run_pretrain"]
 
+ARCHITECTURES = {
+    "depth_anything_v2": "transformers DepthAnythingForDepthEstimation, depth_anything_config('v2', variant), metric head",
+    "zoedepth": "transformers ZoeDepthForDepthEstimation, zoedepth_config(variant), metric bins up to max_depth",
+}
+"""What each ``--kind`` trains, as the card says it."""
+
 VAL_FRACTION = 0.05
 """Last scenes of every task (by scene index) held out for the card's validation metrics."""
 
@@ -29,14 +35,19 @@ def add_pretrain_command(subparsers: argparse._SubParsersAction) -> None:
     """The ``pretrain-expert`` subcommand and its options."""
     p = subparsers.add_parser(
         "pretrain-expert",
-        help="Pretrain a Depth-Anything-V2-architecture depth expert on simulated RGB-D (training seeds only).",
+        help="Pretrain a depth expert (Depth-Anything-V2 or ZoeDepth architecture) on simulated RGB-D (training seeds only).",
         description="Render randomised scenes of a suite's training seeds (jittered cameras, light, arm poses) "
-        "once into a cache, train DepthAnythingForDepthEstimation from RGB to clean depth (scale-invariant "
-        "log + gradient-matching loss) and save it with save_pretrained plus a card. Resumable.",
+        "once into a cache, train DepthAnythingForDepthEstimation (or ZoeDepthForDepthEstimation, --kind "
+        "zoedepth) from RGB to clean depth (scale-invariant log + gradient-matching loss) and save it with "
+        "save_pretrained plus a card. Resumable.",
     )
     p.add_argument("--suite", required=True, help="suite name (core, smoke) or a task id SA-...-v1")
     p.add_argument("--out", required=True, type=Path, help="output directory (keep it outside git)")
-    p.add_argument("--variant", default="tiny", choices=["tiny", "vits"], help="DINOv2 size (default tiny)")
+    p.add_argument("--kind", default="depth_anything_v2", choices=["depth_anything_v2", "zoedepth"],
+                   help="expert kind whose architecture is trained (default depth_anything_v2)")
+    p.add_argument("--variant", default="tiny", choices=["tiny", "vits", "nk"],
+                   help="backbone size (default tiny): tiny or vits (DINOv2) for depth_anything_v2, tiny or nk "
+                   "(BEiT) for zoedepth")
     p.add_argument("--steps", type=int, default=3000, help="optimizer steps (default 3000)")
     p.add_argument("--scenes", type=int, default=100, help="scenes per task (default 100)")
     p.add_argument("--arm-poses", type=int, default=2, help="captures per scene: reset pose + random arm poses")
@@ -82,7 +93,8 @@ def run_pretrain(args: argparse.Namespace) -> int:
     from .pretrain import STATE_FILE, refuse_pickled_state
 
     try:
-        cfg = TrainConfig(variant=args.variant, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed)
+        cfg = TrainConfig(kind=args.kind, variant=args.variant, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                          seed=args.seed)  # fmt: skip
     except ValidationError as exc:
         raise ConfigError(f"pretrain-expert: {format_validation_error(exc)}") from None
     out: Path = args.out
@@ -130,9 +142,9 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: TrainConfig, scene_cfg
                           resume=args.resume, progress=not args.no_progress)  # fmt: skip
     seeds = {t: sorted({int(s) for s, ti in zip(data["seed"], data["task"]) if ti == i}) for i, t in enumerate(tasks)}
     card = {
-        "kind": "depth_anything_v2",
+        "kind": cfg.kind,
         "variant": cfg.variant,
-        "architecture": "transformers DepthAnythingForDepthEstimation, depth_anything_config('v2', variant), metric head",
+        "architecture": ARCHITECTURES[cfg.kind],
         "data": {
             **scene_cfg.model_dump(mode="json"),
             "tasks": tasks,
@@ -166,7 +178,7 @@ def _run(args: argparse.Namespace, tasks: list[str], cfg: TrainConfig, scene_cfg
 
 def _argv(args: argparse.Namespace) -> list[str]:
     out = []
-    for key in ("suite", "out", "variant", "steps", "scenes", "arm_poses", "views", "size", "pose_jitter",
+    for key in ("suite", "out", "kind", "variant", "steps", "scenes", "arm_poses", "views", "size", "pose_jitter",
                 "batch_size", "lr", "seed", "threads"):  # fmt: skip
         out += [f"--{key.replace('_', '-')}", str(getattr(args, key))]
     return out

@@ -150,7 +150,12 @@ class TrainConfig(FrozenModel):
     """Hyper-parameters of depth pre-training (``pretrain.train_expert``; all recorded in the card
     and the checkpoint)."""
 
-    variant: Literal["tiny", "vits", "vitb", "vitl"] = Field("tiny", description="DINOv2 size (DA_VARIANTS).")
+    kind: Literal["depth_anything_v2", "zoedepth"] = Field(
+        "depth_anything_v2", description="Expert kind whose architecture is trained (its checkpoint class)."
+    )
+    variant: Literal["tiny", "vits", "vitb", "vitl", "nk"] = Field(
+        "tiny", description="Backbone size: DA_VARIANTS for depth_anything_v2, ZOE_VARIANTS for zoedepth."
+    )
     steps: PositiveInt = 3000
     batch_size: PositiveInt = 8
     lr: PositiveFloat = 5e-4
@@ -159,14 +164,31 @@ class TrainConfig(FrozenModel):
     grad_weight: NonNegativeFloat = Field(0.5, description="Weight of the gradient-matching loss.")
     variance_focus: float = Field(0.85, ge=0.0, le=1.0, description="lambda of the scale-invariant log loss.")
     max_depth: PositiveInt = Field(10, description="Metres: the metric head predicts sigmoid * max_depth.")
-    input_size: PositiveInt = Field(126, description="Square crop size fed to the model (a multiple of the patch).")
+    input_size: PositiveInt = Field(
+        126, description="Square crop size fed to the model, a multiple of the patch (default: 126 for patch 14, "
+        "128 for ZoeDepth's patch 16)."
+    )
     min_crop: float = Field(0.8, ge=0.1, le=1.0, description="Smallest random crop, as a fraction of the side.")
     seed: int = 0
     checkpoint_seconds: PositiveFloat = Field(120.0, description="Seconds between training-state saves.")
 
+    @property
+    def sizes(self) -> dict[str, BackboneSize]:
+        """The backbone sizes of ``kind``."""
+        return ZOE_VARIANTS if self.kind == "zoedepth" else DA_VARIANTS
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_input_size(cls, data: object) -> object:
+        if isinstance(data, dict) and data.get("kind") == "zoedepth" and "input_size" not in data:
+            return {**data, "input_size": 128}
+        return data
+
     @model_validator(mode="after")
     def _input_fits_patch(self) -> TrainConfig:
-        patch = DA_VARIANTS[self.variant].patch
+        if self.variant not in self.sizes:
+            raise ValueError(f"variant={self.variant!r} is not a {self.kind} variant; known: {', '.join(self.sizes)}")
+        patch = self.sizes[self.variant].patch
         if self.input_size % patch:
             raise ValueError(f"input_size={self.input_size} is not a multiple of the patch size {patch}")
         return self

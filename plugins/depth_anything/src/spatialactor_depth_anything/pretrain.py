@@ -1,9 +1,10 @@
-"""Depth pretraining of a Depth-Anything-V2-architecture expert from RGB to clean depth.
+"""Depth pretraining of a depth expert's architecture from RGB to clean depth.
 
 The model is transformers' ``DepthAnythingForDepthEstimation`` built from
 :func:`~.model.depth_anything_config` ("v2", variant) with the *metric* depth head
-(``sigmoid * max_depth``, as Depth-Anything-V2's metric checkpoints), so that predictions are
-positive and the log losses of :mod:`.losses` apply. It is trained with
+(``sigmoid * max_depth``, as Depth-Anything-V2's metric checkpoints), or (``kind: zoedepth``)
+``ZoeDepthForDepthEstimation`` from :func:`~.model.zoedepth_config` with its metric bins, so that
+predictions are positive and the log losses of :mod:`.losses` apply. It is trained with
 ``si_log_loss + grad_weight * gradient_matching_loss`` on random crops (resized to ``input_size``,
 a multiple of the patch) with horizontal flips, AdamW, linear warm-up and cosine decay.
 
@@ -13,8 +14,8 @@ entries as JSON in its header, so that no pickle is ever loaded) is written atom
 ``checkpoint_seconds`` and on interruption (Ctrl-C or SIGTERM; a SIGKILL loses the steps since the
 last save). A killed run
 restarted with ``resume=True`` continues at the saved step and reaches the same weights as an
-uninterrupted one. The final model is written with ``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is a
-``depth_anything_v2`` expert checkpoint (``weights: {name: ..., path: DIR}``).
+uninterrupted one. The final model is written with ``save_pretrained`` (``config.json`` + ``model.safetensors``): the directory is an expert
+checkpoint of that kind (``weights: {name: ..., path: DIR}``).
 """
 
 from __future__ import annotations
@@ -58,8 +59,18 @@ STATE_FILE = "train/state.safetensors"
 LEGACY_STATE_FILE = "train/state.pt"  # pickled by older versions: refused, never loaded
 
 
-def build_depth_model(variant: str, max_depth: int = 10) -> Any:
-    """A randomly initialised ``DepthAnythingForDepthEstimation`` (v2 architecture, metric head)."""
+def build_depth_model(variant: str, max_depth: int = 10, kind: str = "depth_anything_v2") -> Any:
+    """A randomly initialised depth model of expert ``kind``, metric up to ``max_depth`` metres:
+    ``DepthAnythingForDepthEstimation`` (v2 architecture, metric head ``sigmoid * max_depth``) or
+    ``ZoeDepthForDepthEstimation`` (its metric bins, every bin configuration ending at ``max_depth``)."""
+    if kind == "zoedepth":
+        from transformers import ZoeDepthForDepthEstimation
+
+        from .model import zoedepth_config
+
+        cfg = zoedepth_config(variant)
+        cfg.bin_configurations = [{**b, "max_depth": float(max_depth)} for b in cfg.bin_configurations]
+        return ZoeDepthForDepthEstimation(cfg)
     from transformers import DepthAnythingForDepthEstimation
 
     from .model import depth_anything_config
@@ -70,12 +81,12 @@ def build_depth_model(variant: str, max_depth: int = 10) -> Any:
     return DepthAnythingForDepthEstimation(cfg)
 
 
-def _normalise(rgb: Tensor) -> Tensor:
-    from .model import IMAGENET_MEAN, IMAGENET_STD
+def _normalise(rgb: Tensor, model_type: str = "depth_anything") -> Tensor:
+    """Images in ``[0, 1]`` normalised as the upstream model of ``model_type`` expects."""
+    from .model import BEIT_MEAN, BEIT_STD, IMAGENET_MEAN, IMAGENET_STD
 
-    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-    return (rgb - mean) / std
+    mean, std = (BEIT_MEAN, BEIT_STD) if model_type == "zoedepth" else (IMAGENET_MEAN, IMAGENET_STD)
+    return (rgb - torch.tensor(mean).view(1, 3, 1, 1)) / torch.tensor(std).view(1, 3, 1, 1)
 
 
 def predict_depth(
@@ -89,7 +100,7 @@ def predict_depth(
             x = chunk.permute(0, 3, 1, 2).float().div(255.0)  # (n, 3, H, W)
             h, w = x.shape[-2:]
             x = F.interpolate(x, size=(input_size, input_size), mode="bilinear", align_corners=False)
-            pred = model(pixel_values=_normalise(x)).predicted_depth  # (n, S, S)
+            pred = model(pixel_values=_normalise(x, model.config.model_type)).predicted_depth  # (n, S, S)
             pred = F.interpolate(pred[:, None], size=(h, w), mode="bilinear", align_corners=False)[:, 0]  # (n, H, W)
             out.append(pred)
     return torch.cat(out)
@@ -116,7 +127,7 @@ def _batch(
         ds.append(F.interpolate(d[None, None], size=(cfg.input_size,) * 2, mode="nearest")[0, 0])
     x, gt = torch.stack(xs), torch.stack(ds)  # (B, 3, S, S), (B, S, S)
     valid = (gt > 0) & (gt < cfg.max_depth)
-    return _normalise(x), gt, valid
+    return _normalise(x, "zoedepth" if cfg.kind == "zoedepth" else "depth_anything"), gt, valid
 
 
 def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
@@ -229,7 +240,7 @@ def train_expert(
     train_index = torch.arange(len(rgb)) if train_index is None else train_index
     val_index = torch.zeros(0, dtype=torch.long) if val_index is None else val_index
     torch.manual_seed(cfg.seed)
-    model = build_depth_model(cfg.variant, cfg.max_depth)
+    model = build_depth_model(cfg.variant, cfg.max_depth, cfg.kind)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
     step, history, seconds = 0, [], 0.0
@@ -316,13 +327,14 @@ def write_card(out_dir: str | Path, card: dict[str, Any]) -> None:
     out = Path(out_dir)
     atomic_write_text(out / "expert_card.json", json.dumps(card, indent=1, default=str) + "\n")
     data, train, metrics = card.get("data", {}), card.get("training", {}), card.get("metrics", {})
+    kind = card.get("kind", "depth_anything_v2")
     lines = [
-        f"# Depth expert `{card.get('kind', 'depth_anything_v2')}` / variant `{train.get('variant')}`",
+        f"# Depth expert `{kind}` / variant `{train.get('variant')}`",
         "",
-        "A Depth-Anything-V2-architecture model (transformers `DepthAnythingForDepthEstimation`, metric head) "
+        f"A model of architecture {card.get('architecture', kind)} "
         "pretrained by `spatialactor pretrain-expert` from RGB to clean simulated depth. Use it as",
         "",
-        f"    depth_expert: {{kind: depth_anything_v2, variant: {train.get('variant')}, "
+        f"    depth_expert: {{kind: {kind}, variant: {train.get('variant')}, "
         f"weights: {{name: pretrained-expert, path: {out}}}}}",
         "",
         "## Data",
