@@ -77,6 +77,7 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     record = json.loads(next((tmp_path / "records").rglob("eval-none-*.json")).read_text())
     assert record["provenance"]["steps"] == 2 and "machine" in record["provenance"] and len(record["episodes"]) == 1
     assert record["provenance"]["run_dir"] in {r.name for r in runs}
+    assert record["provenance"]["timed_steps"] == 2 and record["provenance"]["train_seconds"] > 0  # its cost
     for r in runs:
         shutil.rmtree(r)
     fresh = [a if a != str(tmp_path / "results") else str(tmp_path / "fresh") for a in common]

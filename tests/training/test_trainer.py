@@ -35,6 +35,7 @@ def test_train_writes_checkpoints_and_tracks_to_sqlite(tmp_path, data):
     res = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "runs", progress=False)
     assert res.steps == 6 and len(res.losses) == 6
     assert all(torch.isfinite(torch.tensor(r["total"])) for r in res.losses)
+    assert all(r["step_seconds"] > 0 for r in res.losses)  # each step's wall time, summed into run records
     assert res.checkpoint.name == "step-0000006" and (res.checkpoint / "model.safetensors").is_file()
     state = json.loads((res.checkpoint / "state.json").read_text())
     assert state["config_hash"] == cat.resolve("toy").hash

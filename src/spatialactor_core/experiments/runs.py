@@ -82,6 +82,8 @@ def run_row(
 
     With ``records``, evaluations recorded there for this run are re-used (nothing is trained when
     every one the row needs is recorded), and those made here are recorded."""
+    import torch
+
     from ..data.dataset import KeyframeDataset
     from ..offline import offline_eval_run
     from ..tracking import Tracker, default_tracking_uri
@@ -117,8 +119,12 @@ def run_row(
                        device=device)  # fmt: skip
         run_dir = str(result.run_dir)
         tail = [float(r["total"]) for r in result.losses[-50:]]
+        timed = [float(r["step_seconds"]) for r in result.losses if "step_seconds" in r]
         provenance = {"run_dir": result.run_dir.name, "steps": result.steps, "weights": weights,
-                      "final_loss": sum(tail) / len(tail) if tail else None}  # mean of the last 50 steps
+                      "final_loss": sum(tail) / len(tail) if tail else None,  # mean of the last 50 steps
+                      # the training's cost: the sum of its step times (steps of older checkpoints untimed)
+                      "train_seconds": round(sum(timed), 3), "timed_steps": len(timed),
+                      "torch_threads": torch.get_num_threads()}  # fmt: skip
         for noise in noises:
             if noise not in evals:
                 summary = evaluate_run(catalog, resolved, result.checkpoint, result.run_dir, noise)

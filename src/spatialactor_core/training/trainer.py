@@ -212,6 +212,7 @@ def train(
     module.train()
     try:
         for step in range(start_step, tcfg.steps):
+            step_start = time.perf_counter()
             gen = torch.Generator().manual_seed(step_seed(tcfg.seed, step))
             index = torch.randint(len(dataset), (tcfg.batch_size,), generator=gen)[rank * local_batch : (rank + 1) * local_batch]
             obs, tgt = collate([dataset[int(i)] for i in index])
@@ -241,6 +242,7 @@ def train(
             record["grad_norm"] = float(grad_norm)
             record["lr"] = optimizer.param_groups[0]["lr"]
             record["aug_fallback_fraction"] = aug_counts["fallbacks"] / max(aug_counts["samples"], 1)
+            record["step_seconds"] = time.perf_counter() - step_start  # data, noise, augmentation and update
             losses.append({"step": step + 1, **record})
             if rank == 0:
                 if step + 1 > logged:
