@@ -422,3 +422,18 @@ def test_a_benchmark_report_is_written_whole_and_quotes_its_command(tmp_path, mo
     assert json.loads(out.with_suffix(".json").read_text()) == {"a": [0.5], "b": 1}
     assert sorted(p.name for p in out.parent.iterdir()) == ["probe.json", "probe.md"]
     assert report.command_line("benchmarks/x.py", ["--out", "a b"]) == "python benchmarks/x.py --out 'a b'"
+
+
+def test_a_value_of_one_training_seed_is_shown_without_a_spread():
+    """One seed's std is 0 by construction: the table shows the value alone, and the spread once
+    there are seeds to spread over (or evaluation seeds of an unseeded scale)."""
+    from spatialactor_core.experiments.report import format_offline, format_rows
+
+    offline = {"heavy": {"trans_cm": (2.6, 0.0), "within_5cm": (0.894, 0.0), "rot_deg": (19.2, 0.0),
+                         "gripper_acc": (0.992, 0.0)}}  # fmt: skip
+    one = RowResult("sa", "h", (), {"heavy": (0.4, 0.0)}, "r", per_seed={"heavy": {0: 0.4}}, offline=offline)
+    two = RowResult("sa", "h", (), {"heavy": (0.45, 0.05)}, "r", per_seed={"heavy": {0: 0.4, 1: 0.5}})
+    unseeded = RowResult("sa", "h", (), {"heavy": (0.4, 0.1)}, "r", per_seed={"heavy": {None: 0.4}})
+    assert "| 40.0 |" in format_rows([one], ("heavy",)) and "±" not in format_rows([one], ("heavy",))
+    assert "| 2.6 | 89.4 | 19.2 | 99.2 |" in format_offline([one], ("heavy",))
+    assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))

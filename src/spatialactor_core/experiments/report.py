@@ -17,13 +17,26 @@ from .rows import RowResult
 __all__ = ["command_line", "format_offline", "format_rows", "machine", "plot_rows", "write_report"]
 
 
+def _one_seed(r: RowResult, noise: str) -> bool:
+    """True when ``r``'s value at ``noise`` comes from one training seed: a std of 0 that says nothing."""
+    seeds = r.per_seed.get(noise, {})
+    return len(seeds) == 1 and None not in seeds
+
+
+def _mean_std(pair: tuple[float, float], one_seed: bool, scale: float = 1.0) -> str:
+    """``mean ± std`` (times ``scale``), or the mean alone when one seed stands behind it."""
+    mean, std = pair
+    return f"{scale * mean:.1f}" if one_seed else f"{scale * mean:.1f} ± {scale * std:.1f}"
+
+
 def format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str, tuple[float, ...]] | None = None) -> str:
-    """Success rates per row and noise level (and the paper's numbers) as a markdown table."""
+    """Success rates per row and noise level (and the paper's numbers) as a markdown table; a value
+    of one training seed is shown without its (zero) spread."""
     head = "| config | hash | toggles off | " + " | ".join(f"success @ {n} noise (%)" for n in noises)
     head += " | paper (%) |" if paper else " |"
     lines = [head, "|" + " --- |" * (3 + len(noises) + (1 if paper else 0))]
     for r in rows:
-        cells = [f"{100 * r.success[n][0]:.1f} ± {100 * r.success[n][1]:.1f}" for n in noises]
+        cells = [_mean_std(r.success[n], _one_seed(r, n), 100.0) for n in noises]
         line = f"| {r.name} | {r.hash} | {', '.join(r.toggles) or '-'} | " + " | ".join(cells) + " |"
         if paper:
             line += f" {' / '.join(str(v) for v in paper.get(r.name, [])) or '-'} |"
@@ -39,12 +52,10 @@ def format_offline(rows: list[RowResult], noises: tuple[str, ...]) -> str:
         for n in noises:
             if n not in r.offline:
                 continue
-            m = r.offline[n]
+            m, one = r.offline[n], _one_seed(r, n)
             lines.append(
-                f"| {r.name} | {n} | {m['trans_cm'][0]:.1f} ± {m['trans_cm'][1]:.1f} "
-                f"| {100 * m['within_5cm'][0]:.1f} ± {100 * m['within_5cm'][1]:.1f} "
-                f"| {m['rot_deg'][0]:.1f} ± {m['rot_deg'][1]:.1f} "
-                f"| {100 * m['gripper_acc'][0]:.1f} ± {100 * m['gripper_acc'][1]:.1f} |"
+                f"| {r.name} | {n} | {_mean_std(m['trans_cm'], one)} | {_mean_std(m['within_5cm'], one, 100.0)} "
+                f"| {_mean_std(m['rot_deg'], one)} | {_mean_std(m['gripper_acc'], one, 100.0)} |"
             )
     return "\n".join(lines)
 

@@ -97,6 +97,7 @@ def reproduce_table(
     command = f"spatialactor reproduce {table} --scale {scale}{chosen}"
     trained_seeds = sorted({j.seed for j in jobs if j.seed is not None})
     spread = "std over training seeds" if trained_seeds else "std over evaluation seeds"
+    spread_shown = "one training seed, no spread" if len(trained_seeds) == 1 else f"mean ± {spread}"
     trained = ("each column from runs trained under that column's noise"
                if spec.train_noise == "matched" else "every column from the same clean-trained runs")  # fmt: skip
     payload: dict[str, Any] = {
@@ -109,7 +110,7 @@ def reproduce_table(
     if scale_spec.script:
         shown = f"`bash {scale_spec.script}` (its shards, then `{command}`)"
     md = [f"# {table} ({spec.paper or ''}), scale `{scale}`", "", f"Command: {shown}", "",
-          f"Machine: {machine()}", "", f"Success rates in %, mean ± {spread}; {trained}.", ""]  # fmt: skip
+          f"Machine: {machine()}", "", f"Success rates in %, {spread_shown}; {trained}.", ""]  # fmt: skip
     partial = seeds is not None and trained_seeds != list(scale_spec.seeds or [])
     if partial:
         payload["training_seeds"] = trained_seeds
@@ -126,7 +127,7 @@ def reproduce_table(
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference
         md += [f"Keyframe errors on the held-out demos `{offline_data.name}` (every keyframe predicted from its "
-               f"recorded observation, `spatialactor_core.offline`), mean ± {spread}: translation error in cm "
+               f"recorded observation, `spatialactor_core.offline`), {spread_shown}: translation error in cm "
                "(lower is better), share of keyframes within 5 cm, rotation error in degrees, gripper-state accuracy.",
                "", format_offline(rows, noises), "",
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
