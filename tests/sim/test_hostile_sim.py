@@ -166,3 +166,45 @@ def test_trace_refuses_what_it_cannot_trace_naming_the_file(tmp_path, capsys):
     assert _run(["trace", str(old), "--limit", "0"]) == 2
     assert "--limit" in _one_line(capsys.readouterr().err)
     assert sorted(os.listdir(old)) == ["results.json"]  # nothing written
+
+
+def test_a_path_mplib_cannot_time_is_a_failed_plan_not_a_crash():
+    """mplib's TOPP raises RuntimeError("Fail to parameterize path") for some found paths (a policy's
+    keyframe did so in a cpu-scale evaluation, ending it); the planner reports it as no plan, so the
+    screw motion falls back to RRTConnect and the executor fails that keyframe instead."""
+    from types import SimpleNamespace
+
+    import numpy as np
+    import sapien
+
+    from spatialactor_core.sim.planning import ChainPlanner, PlanningFailed
+
+    calls = []
+
+    def untimeable(*args, **kwargs):
+        calls.append("screw")
+        raise RuntimeError("Fail to parameterize path")
+
+    def rrt(*args, **kwargs):
+        calls.append("rrt")
+        return {"status": "Success", "position": np.zeros((0, 7))}
+
+    planner = ChainPlanner.__new__(ChainPlanner)
+    planner.base_env = SimpleNamespace(control_timestep=0.05, agent=None)
+    planner.solver = SimpleNamespace(planner=SimpleNamespace(plan_screw=untimeable, plan_qpos_to_pose=rrt),
+                                     use_point_cloud=False)  # fmt: skip
+    pose, qpos = sapien.Pose([0.5, 0.0, 0.2]), np.zeros(9)
+    assert planner.plan_screw(pose, qpos) is None and calls == ["screw", "screw"]  # retried once, as any failure
+    planner.qpos = lambda: qpos
+    planner.follow = lambda result, refine_steps=0: None
+    assert planner.move(pose) == "rrt"  # the fallback runs
+    planner.solver.planner.plan_qpos_to_pose = untimeable
+    with pytest.raises(PlanningFailed, match="no screw or RRTConnect path"):
+        planner.move(pose)
+
+    def other(*args, **kwargs):
+        raise RuntimeError("mplib: something else")
+
+    planner.solver.planner.plan_screw = other
+    with pytest.raises(RuntimeError, match="something else"):  # other errors are not swallowed
+        planner.plan_screw(pose, qpos)

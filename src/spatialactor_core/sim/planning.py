@@ -21,6 +21,19 @@ class PlanningFailed(RuntimeError):
     """A screw motion (and, where allowed, the RRTConnect fallback) found no path."""
 
 
+def _unless_unparameterizable(plan, *args, **kwargs) -> dict:
+    """``plan(*args, **kwargs)``, an mplib planner call, with the time parameterisation's failure as
+    a failed status: mplib's TOPP raises ``RuntimeError("Fail to parameterize path")`` for a path it
+    found but cannot time (seen on a policy's keyframe in evaluation), where every other failure is a
+    status; uncaught, it ended the whole evaluation."""
+    try:
+        return plan(*args, **kwargs)
+    except RuntimeError as exc:
+        if "parameterize" not in str(exc):
+            raise
+        return {"status": f"time parameterisation failed: {exc}"}
+
+
 @dataclass
 class _Segment:
     pose: object
@@ -66,9 +79,10 @@ class ChainPlanner:
         qpos = self.qpos() if qpos is None else qpos
         target = np.concatenate([pose.p, pose.q])
         for _ in range(2):  # mplib's screw planner occasionally fails once; retry as ManiSkill does
-            result = self.solver.planner.plan_screw(
-                target, qpos, time_step=self.base_env.control_timestep, use_point_cloud=self.solver.use_point_cloud
-            )
+            result = _unless_unparameterizable(
+                self.solver.planner.plan_screw,
+                target, qpos, time_step=self.base_env.control_timestep, use_point_cloud=self.solver.use_point_cloud,
+            )  # fmt: skip
             if result["status"] == "Success":
                 return result
         return None
@@ -79,7 +93,8 @@ class ChainPlanner:
 
         pose = to_sapien_pose(pose)
         qpos = self.qpos() if qpos is None else qpos
-        result = self.solver.planner.plan_qpos_to_pose(
+        result = _unless_unparameterizable(
+            self.solver.planner.plan_qpos_to_pose,
             np.concatenate([pose.p, pose.q]),
             qpos,
             time_step=self.base_env.control_timestep,
