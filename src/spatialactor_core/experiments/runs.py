@@ -123,7 +123,7 @@ def run_row(
         provenance = {"run_dir": result.run_dir.name, "steps": result.steps, "weights": weights,
                       "final_loss": sum(tail) / len(tail) if tail else None,  # mean of the last 50 steps
                       # the training's cost: the sum of its step times (steps of older checkpoints untimed)
-                      "train_seconds": round(sum(timed), 3), "timed_steps": len(timed),
+                      "train_seconds": round(sum(timed), 3) if timed else None, "timed_steps": len(timed),
                       "torch_threads": torch.get_num_threads()}  # fmt: skip
         for noise in noises:
             if noise not in evals:
