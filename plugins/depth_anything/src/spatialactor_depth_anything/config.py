@@ -163,7 +163,10 @@ class TrainConfig(FrozenModel):
     warmup: NonNegativeInt = Field(100, description="Linear warm-up steps, then cosine decay.")
     grad_weight: NonNegativeFloat = Field(0.5, description="Weight of the gradient-matching loss.")
     variance_focus: float = Field(0.85, ge=0.0, le=1.0, description="lambda of the scale-invariant log loss.")
-    max_depth: PositiveInt = Field(10, description="Metres: the metric head predicts sigmoid * max_depth.")
+    max_depth: PositiveInt = Field(
+        10, description="Metres: the deepest the metric head predicts (Depth Anything: sigmoid * max_depth; "
+        "ZoeDepth: the end of its bins)."
+    )
     input_size: PositiveInt = Field(
         126, description="Square crop size fed to the model, a multiple of the patch (default: 126 for patch 14, "
         "128 for ZoeDepth's patch 16)."
