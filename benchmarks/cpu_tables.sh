@@ -48,11 +48,14 @@ export SPATIALACTOR_WEIGHTS=$WEIGHTS
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
 mkdir -p "$LOGS" "$RECORDS"
 
-if [ ! -f "$WEIGHTS/spatialactor-expert-tiny/model.safetensors" ]; then
-  $SA pretrain-expert --suite core --out "$WEIGHTS/spatialactor-expert-tiny" --variant tiny --steps 5000 \
+# the frozen expert KIND pre-trained in simulation into WEIGHTS/NAME, unless it is there (one recipe for both kinds)
+pretrain_expert() {
+  [ -f "$WEIGHTS/$2/model.safetensors" ] && return 0
+  $SA pretrain-expert --suite core --kind "$1" --out "$WEIGHTS/$2" --variant tiny --steps 5000 \
     --scenes 100 --arm-poses 2 --views front,left_shoulder,right_shoulder,wrist --size 128 --pose-jitter 0.04 \
     --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
-fi
+}
+pretrain_expert depth_anything_v2 spatialactor-expert-tiny
 # the training demos and the held-out demos of the keyframe errors (the three tables share them),
 # generated here, before the shards start, so that two processes never write one demo set; from the
 # seeds the records' demos were made of (a plan that failed on their machine may succeed on this one,
@@ -86,10 +89,8 @@ done
 # depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny expert is pre-trained
 # the same way first unless committed: benchmarks/results/depth_expert.md compares the two offline).
 ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot depth_expert}
-if [[ " $ONCE_TABLES " == *" depth_expert "* && ! -f "$WEIGHTS/spatialactor-zoedepth-tiny/model.safetensors" ]]; then
-  $SA pretrain-expert --suite core --kind zoedepth --out "$WEIGHTS/spatialactor-zoedepth-tiny" --variant tiny --steps 5000 \
-    --scenes 100 --arm-poses 2 --views front,left_shoulder,right_shoulder,wrist --size 128 --pose-jitter 0.04 \
-    --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
+if [[ " $ONCE_TABLES " == *" depth_expert "* ]]; then
+  pretrain_expert zoedepth spatialactor-zoedepth-tiny
 fi
 for table in $ONCE_TABLES; do
   $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only

@@ -74,7 +74,7 @@ def load_heldout(args: argparse.Namespace, size: int | None = None, views: tuple
     cfg = SceneConfig(suite=args.suite, scenes=args.scenes, arm_poses=1, size=size, views=views, heldout=True)
     render_cache(args.cache / args.suite, cfg)
     data = load_cache(args.cache / args.suite)
-    model = load_expert_checkpoint(args.expert, model_type="zoedepth" if card.get("kind") == "zoedepth" else "depth_anything")
+    model = load_expert_checkpoint(args.expert)  # either kind; predict_depth normalises by its model_type
     rgb = torch.from_numpy(data["rgb"])  # (N, H, W, 3)
     gt = torch.from_numpy(data["depth_mm"].astype(np.float32) / 1000.0).clamp_min(0.0)  # (N, H, W)
     return card, data, model, rgb, gt

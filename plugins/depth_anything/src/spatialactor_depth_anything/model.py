@@ -325,3 +325,8 @@ class ZoeDepthExpert(ViTTapExpert):
     @classmethod
     def upstream_config(cls, variant: str) -> Any:
         return zoedepth_config(variant)
+
+
+PRETRAINABLE: dict[str, type[ViTTapExpert]] = {"depth_anything_v2": DepthAnythingV2Expert, "zoedepth": ZoeDepthExpert}
+"""The expert kinds ``pretrain-expert`` trains (``TrainConfig.kind``), by kind: their upstream
+config, checkpoint ``model_type`` and input normalisation."""

@@ -60,33 +60,28 @@ LEGACY_STATE_FILE = "train/state.pt"  # pickled by older versions: refused, neve
 
 
 def build_depth_model(variant: str, max_depth: int = 10, kind: str = "depth_anything_v2") -> Any:
-    """A randomly initialised depth model of expert ``kind``, metric up to ``max_depth`` metres:
-    ``DepthAnythingForDepthEstimation`` (v2 architecture, metric head ``sigmoid * max_depth``) or
-    ``ZoeDepthForDepthEstimation`` (its metric bins, every bin configuration ending at ``max_depth``)."""
-    if kind == "zoedepth":
-        from transformers import ZoeDepthForDepthEstimation
+    """A randomly initialised full depth model of expert ``kind`` (:data:`~.model.PRETRAINABLE`),
+    metric up to ``max_depth`` metres: ``DepthAnythingForDepthEstimation`` (v2 architecture, metric
+    head ``sigmoid * max_depth``) or ``ZoeDepthForDepthEstimation`` (its metric bins, every bin
+    configuration ending at ``max_depth``)."""
+    from .model import CHECKPOINT_CLASSES, PRETRAINABLE
 
-        from .model import zoedepth_config
-
-        cfg = zoedepth_config(variant)
+    expert = PRETRAINABLE[kind]
+    cfg = expert.upstream_config(variant)
+    if expert.model_type == "zoedepth":
         cfg.bin_configurations = [{**b, "max_depth": float(max_depth)} for b in cfg.bin_configurations]
-        return ZoeDepthForDepthEstimation(cfg)
-    from transformers import DepthAnythingForDepthEstimation
-
-    from .model import depth_anything_config
-
-    cfg = depth_anything_config("v2", variant)
-    cfg.depth_estimation_type = "metric"
-    cfg.max_depth = int(max_depth)
-    return DepthAnythingForDepthEstimation(cfg)
+    else:
+        cfg.depth_estimation_type = "metric"
+        cfg.max_depth = int(max_depth)
+    return CHECKPOINT_CLASSES[expert.model_type](cfg)
 
 
 def _normalise(rgb: Tensor, model_type: str = "depth_anything") -> Tensor:
-    """Images in ``[0, 1]`` normalised as the upstream model of ``model_type`` expects."""
-    from .model import BEIT_MEAN, BEIT_STD, IMAGENET_MEAN, IMAGENET_STD
+    """Images in ``[0, 1]`` normalised as the expert whose checkpoints are of ``model_type`` expects."""
+    from .model import PRETRAINABLE
 
-    mean, std = (BEIT_MEAN, BEIT_STD) if model_type == "zoedepth" else (IMAGENET_MEAN, IMAGENET_STD)
-    return (rgb - torch.tensor(mean).view(1, 3, 1, 1)) / torch.tensor(std).view(1, 3, 1, 1)
+    expert = next(e for e in PRETRAINABLE.values() if e.model_type == model_type)
+    return (rgb - torch.tensor(expert.mean).view(1, 3, 1, 1)) / torch.tensor(expert.std).view(1, 3, 1, 1)
 
 
 def predict_depth(
@@ -127,7 +122,9 @@ def _batch(
         ds.append(F.interpolate(d[None, None], size=(cfg.input_size,) * 2, mode="nearest")[0, 0])
     x, gt = torch.stack(xs), torch.stack(ds)  # (B, 3, S, S), (B, S, S)
     valid = (gt > 0) & (gt < cfg.max_depth)
-    return _normalise(x, "zoedepth" if cfg.kind == "zoedepth" else "depth_anything"), gt, valid
+    from .model import PRETRAINABLE
+
+    return _normalise(x, PRETRAINABLE[cfg.kind].model_type), gt, valid
 
 
 def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
