@@ -3,8 +3,9 @@
 # 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
 # table's runs of that seed split over two single-threaded processes and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
-# finished runs and evaluations; "interim" until the last seed), and last the paper's other tables
-# (backbone, view, data_scaling, fewshot) from training seed 0 alone. Every step resumes: re-run after a
+# finished runs and evaluations; "interim" until the last seed). After the first seed come the
+# paper's other tables (backbone, view, data_scaling, fewshot, depth_expert) from training seed 0
+# alone, so that every ablation has run once before any is replicated. Every step resumes: re-run after a
 # kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
 # three tables is about 20 runs: at ~25 min per run (Intel Xeon) ~4 hours on two cores; on an AMD
 # EPYC (Zen 1) 30-50 min of training per run (1.7-3.3 s per step, the entangled baseline fastest)
@@ -62,9 +63,11 @@ pretrain_expert depth_anything_v2 spatialactor-expert-tiny
 # or the other way round)
 $SA reproduce ablation --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
 
-# seed by seed: every table's seed-0 runs first, then its table (marked interim), then seed 1, ...
+# one training seed of TABLES: its runs split over the two shards, then every table written from the
+# seeds done so far (interim until the last seed)
 done_seeds=()
-for seed in $SEEDS; do
+run_seed() {
+  local seed=$1 table shard pids
   for table in $TABLES; do
     pids=()
     for shard in 0 1; do
@@ -80,26 +83,36 @@ for seed in $SEEDS; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
       --seeds "${done_seeds[@]}"
   done
-done
+}
 
-# then the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
+# the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
 # that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
 # (one camera), 4 for data_scaling (16 to 320 demos per task; its 320-per-task demos first, ~30
 # minutes), 2 pre-training runs on the core suite and 2 fine-tuning runs for fewshot, and 2 for
 # depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny expert is pre-trained
 # the same way first unless committed: benchmarks/results/depth_expert.md compares the two offline).
 ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot depth_expert}
-if [[ " $ONCE_TABLES " == *" depth_expert "* ]]; then
-  pretrain_expert zoedepth spatialactor-zoedepth-tiny
-fi
-for table in $ONCE_TABLES; do
-  $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
-  pids=()
-  for shard in 0 1; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds 0 --shard "$shard/2" \
-      --records "$RECORDS" >"$LOGS/$table-seed0-shard$shard.log" 2>&1 &
-    pids+=($!)
+run_once_tables() {
+  local table shard pids
+  if [[ " $ONCE_TABLES " == *" depth_expert "* ]]; then
+    pretrain_expert zoedepth spatialactor-zoedepth-tiny
+  fi
+  for table in $ONCE_TABLES; do
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
+    pids=()
+    for shard in 0 1; do
+      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds 0 --shard "$shard/2" \
+        --records "$RECORDS" >"$LOGS/$table-seed0-shard$shard.log" 2>&1 &
+      pids+=($!)
+    done
+    for pid in "${pids[@]}"; do wait "$pid"; done
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
   done
-  for pid in "${pids[@]}"; do wait "$pid"; done
-  $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
-done
+}
+
+# the first seed of every table, then every ablation of the paper once, then the other seeds: each
+# ablation is evaluated in simulation before any is replicated
+seeds=($SEEDS)
+run_seed "${seeds[0]}"
+run_once_tables
+for seed in "${seeds[@]:1}"; do run_seed "$seed"; done
