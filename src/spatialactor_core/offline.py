@@ -21,7 +21,11 @@ from torch import Tensor
 from .atomic import atomic_write_text
 from .seeds import OFFLINE_SEED
 
-__all__ = ["keyframe_errors", "offline_eval_run", "quat_angle_deg", "task_mean_errors"]
+__all__ = ["OFFLINE_METRICS", "keyframe_errors", "offline_eval_run", "quat_angle_deg", "task_mean_errors"]
+
+# the suite-level metrics of :func:`keyframe_errors` (``first_within_5cm`` is absent from records
+# made before it existed: readers treat it as optional)
+OFFLINE_METRICS = ("trans_cm", "within_5cm", "rot_deg", "gripper_acc", "first_within_5cm")
 
 
 def quat_angle_deg(q1: Float[Tensor, "B 4"], q2: Float[Tensor, "B 4"]) -> Float[Tensor, " B"]:
@@ -33,15 +37,23 @@ def quat_angle_deg(q1: Float[Tensor, "B 4"], q2: Float[Tensor, "B 4"]) -> Float[
 @torch.no_grad()
 def keyframe_errors(policy: Any, dataset: Any, noise: str | None, *, batch_size: int = 8, seed: int = OFFLINE_SEED) -> dict[str, Any]:
     """Per task and over the suite: mean translation error (cm), mean rotation error (degrees),
-    gripper accuracy, and the share of keyframes within 5 cm. ``policy.predict(obs)`` gives the
-    action; ``dataset`` is a :class:`~spatialactor_core.data.dataset.KeyframeDataset`."""
+    gripper accuracy, the share of keyframes within 5 cm, and the share of demos whose *first*
+    keyframe is within 5 cm (``first_within_5cm``). ``policy.predict(obs)`` gives the action;
+    ``dataset`` is a :class:`~spatialactor_core.data.dataset.KeyframeDataset`.
+
+    The first keyframe is predicted from the scene as the episode starts, the gripper away from
+    every object; each later one from the scene with the gripper where the demo put it, usually at
+    the object the instruction names. So the mean over all keyframes can look good while the policy
+    reaches for the wrong object, which ends the episode in closed loop: ``first_within_5cm`` is the
+    share of scenes in which it reaches for the right one."""
     from .data.dataset import collate
     from .data.noise import apply_depth_noise
 
     if len(dataset) == 0:
         raise ValueError("offline evaluation: the held-out dataset has no keyframes")
     gen = torch.Generator().manual_seed(seed)
-    rows: list[tuple[str, float, float, bool]] = []
+    first = [k == 0 for _, _, k in dataset.keyframe_index()]
+    rows: list[tuple[str, float, float, bool, bool]] = []  # task, translation (m), rotation (deg), gripper right, first
     for start in range(0, len(dataset), batch_size):
         obs, tgt = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
         if noise is not None and noise != "none":
@@ -50,7 +62,8 @@ def keyframe_errors(policy: Any, dataset: Any, noise: str | None, *, batch_size:
         trans = (action.xyz.cpu() - tgt["xyz"]).norm(dim=-1)
         rot = quat_angle_deg(action.quat.cpu(), tgt["quat"])
         grip = action.gripper_open.cpu().bool() == tgt["gripper_open"]
-        rows += [(t, float(a), float(b), bool(c)) for t, a, b, c in zip(tgt["task"], trans, rot, grip, strict=True)]
+        rows += [(t, float(a), float(b), bool(c), f)
+                 for t, a, b, c, f in zip(tgt["task"], trans, rot, grip, first[start : start + len(trans)], strict=True)]  # fmt: skip
     tasks: dict[str, dict[str, float]] = {}
     for task in sorted({r[0] for r in rows}):
         mine = [r for r in rows if r[0] == task]
@@ -60,8 +73,9 @@ def keyframe_errors(policy: Any, dataset: Any, noise: str | None, *, batch_size:
             "within_5cm": float(np.mean([r[1] <= 0.05 for r in mine])),
             "rot_deg": float(np.mean([r[2] for r in mine])),
             "gripper_acc": float(np.mean([r[3] for r in mine])),
+            "first_within_5cm": float(np.mean([r[1] <= 0.05 for r in mine if r[4]])),
         }
-    suite = {k: float(np.mean([t[k] for t in tasks.values()])) for k in ("trans_cm", "within_5cm", "rot_deg", "gripper_acc")}
+    suite = {k: float(np.mean([t[k] for t in tasks.values()])) for k in OFFLINE_METRICS}
     return {"noise": noise or "none", "keyframes": len(rows), "tasks": tasks, **suite}
 
 
@@ -75,7 +89,7 @@ def offline_eval_run(checkpoint: Path, run_dir: Path, data_dir: Path, noise: str
     key = {"checkpoint": Path(checkpoint).name, "data": str(Path(data_dir).resolve())}
     if out.is_file():
         cached = json.loads(out.read_text())
-        if cached.get("key") == key:
+        if cached.get("key") == key and all(k in cached for k in OFFLINE_METRICS):  # older caches lack metrics
             return cached
     policy = load_policy(checkpoint, catalog.components, catalog.resolve_weights)
     dataset = KeyframeDataset(data_dir, views=policy.config.model.views)  # the cameras it was trained on

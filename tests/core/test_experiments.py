@@ -316,6 +316,26 @@ def test_run_records_are_reused_only_for_the_same_weights_and_name_a_corrupt_fil
         book.load_eval("run-a", "none", "0123456789ab", {"expert": "aa"})
 
 
+def test_an_offline_record_gains_a_new_metric_only_from_the_same_measurement(tmp_path):
+    """A metric added after a record was made is written into it from a recomputation whose other
+    metrics agree with the record's; a recomputation that disagrees writes nothing."""
+    from spatialactor_core.experiments.records import RunRecords
+
+    book = RunRecords(tmp_path / "records")
+    old = {"trans_cm": 2.5, "within_5cm": 0.75, "keyframes": 4, "tasks": {"t": {"trans_cm": 2.5, "keyframes": 4}}}
+    path = book.save_offline("run-a", "none", "d" * 16, old, {"weights": {}})
+    again = {**old, "first_within_5cm": 0.5, "tasks": {"t": {"trans_cm": 2.5, "keyframes": 4, "first_within_5cm": 0.5}}}
+    other = {**again, "tasks": {"t": {**again["tasks"]["t"], "trans_cm": 2.6}}}
+    with pytest.raises(ConfigError, match="t trans_cm recomputed as 2.6, recorded 2.5"):
+        book.amend_offline(path, other)
+    assert "first_within_5cm" not in json.loads(path.read_text())
+    assert book.amend_offline(path, again) == ["first_within_5cm"]
+    record = json.loads(path.read_text())
+    assert record["first_within_5cm"] == 0.5 and record["tasks"]["t"]["first_within_5cm"] == 0.5
+    assert record["provenance"]["amended"][0]["metrics"] == ["first_within_5cm"]
+    assert book.amend_offline(path, again) == []  # nothing left to add
+
+
 def test_run_records_list_their_demos_and_say_how_another_machines_demos_differ(tmp_path):
     from spatialactor_core.experiments.records import RunRecords
 
@@ -435,5 +455,7 @@ def test_a_value_of_one_training_seed_is_shown_without_a_spread():
     two = RowResult("sa", "h", (), {"heavy": (0.45, 0.05)}, "r", per_seed={"heavy": {0: 0.4, 1: 0.5}})
     unseeded = RowResult("sa", "h", (), {"heavy": (0.4, 0.1)}, "r", per_seed={"heavy": {None: 0.4}})
     assert "| 40.0 |" in format_rows([one], ("heavy",)) and "±" not in format_rows([one], ("heavy",))
-    assert "| 2.6 | 89.4 | 19.2 | 99.2 |" in format_offline([one], ("heavy",))
+    assert "| 2.6 | 89.4 | - | 19.2 | 99.2 |" in format_offline([one], ("heavy",))  # a record older than a metric
+    offline["heavy"]["first_within_5cm"] = (0.625, 0.0)
+    assert "| 2.6 | 89.4 | 62.5 | 19.2 | 99.2 |" in format_offline([one], ("heavy",))
     assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))

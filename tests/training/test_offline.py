@@ -58,6 +58,27 @@ def test_errors_match_known_offsets(tmp_path, shift, yaw, flip):
     assert result["gripper_acc"] == (0.0 if flip else 1.0)
 
 
+def test_the_first_keyframe_is_scored_apart(tmp_path):
+    """A policy that misses only the first keyframe of every demo (the wrong object, the later
+    keyframes right from where the demo put the gripper) is within 5 cm on half the keyframes here
+    and on none of the first ones."""
+    dataset = KeyframeDataset(write_dataset(tmp_path / "demos", episodes=3, keyframes=2))
+    first = [k == 0 for _, _, k in dataset.keyframe_index()]
+    assert sum(first) == 3
+
+    class MissesTheFirst(ShiftedOracle):
+        def predict(self, obs):
+            start = self.calls
+            action = super().predict(obs)
+            miss = torch.tensor(first[start : self.calls]).unsqueeze(-1) * torch.tensor([0.1, 0.0, 0.0])
+            return Action(xyz=action.xyz + miss, quat=action.quat, gripper_open=action.gripper_open,
+                          ignore_collision=action.ignore_collision)  # fmt: skip
+
+    result = keyframe_errors(MissesTheFirst(dataset, 0.0, 0.0), dataset, None, batch_size=4)
+    assert result["within_5cm"] == pytest.approx(0.5) and result["first_within_5cm"] == 0.0
+    assert keyframe_errors(ShiftedOracle(dataset, 0.0, 0.0), dataset, None)["first_within_5cm"] == 1.0
+
+
 def test_noise_reaches_the_policy_and_empty_sets_are_refused(tmp_path):
     dataset = KeyframeDataset(write_dataset(tmp_path / "demos", episodes=1, keyframes=2))
     seen = []
@@ -90,6 +111,10 @@ def test_offline_eval_run_caches_per_checkpoint(tmp_path):
     cached["trans_cm"] = -1.0  # a cached result is re-used as long as checkpoint and data match
     cache.write_text(json.dumps(cached))
     assert offline_eval_run(result.checkpoint, result.run_dir, data, "none", catalog)["trans_cm"] == -1.0
+    older = {k: v for k, v in cached.items() if k != "first_within_5cm"}  # a cache made before that metric
+    cache.write_text(json.dumps(older))
+    assert offline_eval_run(result.checkpoint, result.run_dir, data, "none", catalog)["trans_cm"] >= 0
+    cache.write_text(json.dumps(cached))
     cached["key"]["checkpoint"] = "step-0000001"
     cache.write_text(json.dumps(cached))
     assert offline_eval_run(result.checkpoint, result.run_dir, data, "none", catalog)["trans_cm"] >= 0

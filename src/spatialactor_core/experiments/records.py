@@ -126,6 +126,32 @@ class RunRecords:
         payload = {**{k: v for k, v in errors.items() if k != "key"}, "provenance": _stamped(provenance)}
         return self._write(self._path(run, f"offline-{noise}-r{heldout[:8]}"), payload)
 
+    def amend_offline(self, path: Path, errors: dict[str, Any], *, tolerance: float = 1e-6) -> list[str]:
+        """Add to the offline record at ``path`` the metrics it lacks (a metric added after it was
+        recorded), taken from ``errors``: :func:`~spatialactor_core.offline.keyframe_errors` of the
+        same checkpoint, held-out demos and noise, recomputed. Every metric the record has must come
+        out the same within ``tolerance`` (the noise is seeded), suite-wide and per task; otherwise
+        this is not the recorded measurement and nothing is written (:class:`ConfigError`). Returns
+        the metrics added; ``provenance.amended`` says which, from which commit, when."""
+        record = json.loads(Path(path).read_text())
+        pairs = [(record, errors, "suite")] + [(t, errors["tasks"].get(name, {}), name) for name, t in record["tasks"].items()]
+        for mine, theirs, where in pairs:
+            for key, value in mine.items():
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    if key not in theirs or abs(float(theirs[key]) - float(value)) > tolerance * max(1.0, abs(value)):
+                        raise ConfigError(f"{path}: {where} {key} recomputed as {theirs.get(key)}, recorded {value}: "
+                                          "not the recorded measurement (other checkpoint, demos or noise)")  # fmt: skip
+        added = sorted(k for k in errors if k not in record and k not in ("key", "tasks"))
+        for name, task in record["tasks"].items():
+            task.update({k: v for k, v in errors["tasks"][name].items() if k not in task})
+        if not added:
+            return []
+        record.update({k: errors[k] for k in added})
+        date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        record["provenance"].setdefault("amended", []).append({"metrics": added, "commit": code_commit(), "date": date})
+        self._write(Path(path), record)
+        return added
+
     def save_recipe(self, listing: dict[str, Any], recipe: str) -> Path:
         """``<root>/recipes/r<recipe[:8]>.json``: the demos a recipe names
         (:meth:`~spatialactor_core.data.dataset.KeyframeDataset.recipe_listing`), written once, so

@@ -46,16 +46,18 @@ def format_rows(rows: list[RowResult], noises: tuple[str, ...], paper: dict[str,
 
 def format_offline(rows: list[RowResult], noises: tuple[str, ...]) -> str:
     """Held-out keyframe errors per row and noise level as a markdown table."""
-    head = "| config | noise | translation (cm) | within 5 cm (%) | rotation (deg) | gripper (%) |"
-    lines = [head, "| --- | --- | --- | --- | --- | --- |"]
+    head = ("| config | noise | translation (cm) | within 5 cm (%) | first keyframe within 5 cm (%) | rotation (deg) "
+            "| gripper (%) |")  # fmt: skip
+    lines = [head, "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         for n in noises:
             if n not in r.offline:
                 continue
             m, one = r.offline[n], _one_seed(r, n)
+            first = _mean_std(m["first_within_5cm"], one, 100.0) if "first_within_5cm" in m else "-"
             lines.append(
                 f"| {r.name} | {n} | {_mean_std(m['trans_cm'], one)} | {_mean_std(m['within_5cm'], one, 100.0)} "
-                f"| {_mean_std(m['rot_deg'], one)} | {_mean_std(m['gripper_acc'], one, 100.0)} |"
+                f"| {first} | {_mean_std(m['rot_deg'], one)} | {_mean_std(m['gripper_acc'], one, 100.0)} |"
             )
     return "\n".join(lines)
 

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..offline import OFFLINE_METRICS
 from .jobs import Job
 
 __all__ = ["OFFLINE_METRICS", "RowResult", "aggregate_rows"]
-
-OFFLINE_METRICS = ("trans_cm", "within_5cm", "rot_deg", "gripper_acc")
 
 
 @dataclass(frozen=True)
@@ -53,7 +52,9 @@ def aggregate_rows(rows: list[str], results: list[tuple[Job, RowResult]], noises
         offline: dict[str, dict[str, tuple[float, float]]] = {}
         for n in noises:
             if all(n in r.offline for _, r in at[n]):
-                values = {k: [r.offline[n][k][0] for _, r in at[n]] for k in OFFLINE_METRICS}
+                # a metric every run has (records older than a metric lack it)
+                values = {k: [r.offline[n][k][0] for _, r in at[n]] for k in OFFLINE_METRICS
+                          if all(k in r.offline[n] for _, r in at[n])}  # fmt: skip
                 offline[n] = {k: (float(np.mean(v)), float(np.std(v))) for k, v in values.items()}
         out.append(RowResult(
             name, first.hash, first.toggles, success, first.run_dir, per_seed=per_seed,

@@ -141,8 +141,8 @@ def run_row(
             tracking_uri=tracking_uri or default_tracking_uri(runs_dir), tags={}, run_id=result.mlflow_run_id,
         )  # fmt: skip
         tracker.log_metrics({f"eval/success_{n}": e["summary"]["mean"] for n, e in evals.items()}, result.steps)
-        tracker.log_metrics({f"offline/{k}_{n}": float(e[k]) for n, e in errors.items() for k in OFFLINE_METRICS},
-                            result.steps)  # fmt: skip
+        tracker.log_metrics({f"offline/{k}_{n}": float(e[k]) for n, e in errors.items() for k in OFFLINE_METRICS
+                             if k in e}, result.steps)  # fmt: skip
         for noise in noises:
             table = eval_dir(result.run_dir, resolved, noise) / "results.md"
             if table.is_file():
@@ -153,7 +153,7 @@ def run_row(
         run_dir, per_seed={n: {int(k): v for k, v in summaries[n].get("per_seed", {}).items()} for n in noises},
         run_dirs=(run_dir,),
         episodes={n: int(summaries[n].get("episodes", 0)) for n in noises},
-        offline={n: {k: (float(e[k]), 0.0) for k in OFFLINE_METRICS} for n, e in errors.items()},
+        offline={n: {k: (float(e[k]), 0.0) for k in OFFLINE_METRICS if k in e} for n, e in errors.items()},
         recorded=tuple(n for n in noises if "provenance" in evals[n]),
         sources=tuple(sorted({_source(e["provenance"]) for e in (*evals.values(), *errors.values()) if "provenance" in e})),
     )  # fmt: skip
