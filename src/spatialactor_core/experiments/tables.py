@@ -129,9 +129,8 @@ def reproduce_table(
         md += [f"Keyframe errors on the held-out demos `{offline_data.name}` (every keyframe predicted from its "
                f"recorded observation, `spatialactor_core.offline`), {spread_shown}: translation error in cm "
                "(lower is better), share of keyframes within 5 cm, share of demos whose first keyframe is within 5 cm "
-               "(the policy reaches for the object the instruction names: later keyframes start from the gripper "
-               "at it, so this is the share that decides most failures), rotation error in degrees, gripper-state "
-               "accuracy.",
+               "(whether the policy reaches for the object the instruction names; every later keyframe starts from "
+               "the gripper where the demo put it), rotation error in degrees, gripper-state accuracy.",
                "", format_offline(rows, noises), "",
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
                f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
