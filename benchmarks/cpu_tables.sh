@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The cpu-scale tables (benchmarks/results/{ablation,noise,views}.{json,md,png}), end to end on a
 # 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
-# table's runs of that seed split over two single-threaded processes and every table written from
+# table's runs of that seed split over two single-threaded workers (each takes the next run no
+# other holds: `reproduce --worker`; logs in RUNS/logs/seed<S>-worker<W>.log) and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
 # finished runs and evaluations; "interim" until the last seed). After the first seed come the
 # paper's other tables (backbone, view, data_scaling, fewshot, depth_expert) from training seed 0
@@ -10,7 +11,7 @@
 # three tables is about 20 runs: at ~25 min per run (Intel Xeon) ~4 hours on two cores; on an AMD
 # EPYC (Zen 1) 30-50 min of training per run (1.7-3.3 s per step, the entangled baseline fastest)
 # plus ~5 of evaluation, ~7 hours. Nothing else should run beside it: a third process slows both
-# shards (3-4.5 s per step seen with tests running).
+# workers (3-4.5 s per step seen with tests running).
 #
 # Every finished evaluation is also recorded under RECORDS (benchmarks/results/runs/cpu: small json
 # files, committed), and a recorded one is re-used instead of trained again: a campaign longer than
@@ -58,27 +59,35 @@ pretrain_expert() {
 }
 pretrain_expert depth_anything_v2 spatialactor-expert-tiny
 # the training demos and the held-out demos of the keyframe errors (the three tables share them),
-# generated here, before the shards start, so that two processes never write one demo set; from the
+# generated here, before the workers start, so that two processes never write one demo set; from the
 # seeds the records' demos were made of (a plan that failed on their machine may succeed on this one,
 # or the other way round)
 $SA reproduce ablation --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
 
-# one training seed of TABLES: its runs split over the two shards, then every table written from the
-# seeds done so far (interim until the last seed)
+# two single-threaded workers over the tables given (`reproduce --worker`: each takes the next run
+# that no other process holds, table after table, so that neither waits while the other trains a
+# longer run), logging to LOGS/LABEL-worker{0,1}.log
+run_workers() {
+  local label=$1 seed=$2 w pids=()
+  shift 2
+  for w in 0 1; do
+    (
+      for table in "$@"; do
+        $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "$seed" --worker --records "$RECORDS"
+      done
+    ) >"$LOGS/$label-worker$w.log" 2>&1 &
+    pids+=($!)
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+}
+
+# one training seed of TABLES, then every table written from the seeds done so far (interim until
+# the last seed)
 done_seeds=()
 run_seed() {
-  local seed=$1 table shard pids
-  for table in $TABLES; do
-    pids=()
-    for shard in 0 1; do
-      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "$seed" --shard "$shard/2" \
-        --records "$RECORDS" \
-        >"$LOGS/$table-seed$seed-shard$shard.log" 2>&1 &
-      pids+=($!)
-    done
-    for pid in "${pids[@]}"; do wait "$pid"; done
-  done
-  done_seeds+=("$seed")
+  local table
+  run_workers "seed$1" "$1" $TABLES
+  done_seeds+=("$1")
   for table in $TABLES; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
       --seeds "${done_seeds[@]}"
@@ -93,19 +102,15 @@ run_seed() {
 # the same way first unless committed: benchmarks/results/depth_expert.md compares the two offline).
 ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot depth_expert}
 run_once_tables() {
-  local table shard pids
+  local table
   if [[ " $ONCE_TABLES " == *" depth_expert "* ]]; then
     pretrain_expert zoedepth spatialactor-zoedepth-tiny
   fi
-  for table in $ONCE_TABLES; do
+  for table in $ONCE_TABLES; do  # every demo set before the workers start
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
-    pids=()
-    for shard in 0 1; do
-      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds 0 --shard "$shard/2" \
-        --records "$RECORDS" >"$LOGS/$table-seed0-shard$shard.log" 2>&1 &
-      pids+=($!)
-    done
-    for pid in "${pids[@]}"; do wait "$pid"; done
+  done
+  run_workers once 0 $ONCE_TABLES
+  for table in $ONCE_TABLES; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
   done
 }

@@ -143,6 +143,46 @@ def test_unknown_table_and_scale_are_named(table_catalog):
         plan_jobs(table_catalog, "t", "huge")
 
 
+def test_a_run_lock_is_refused_to_another_process_until_released(tmp_path):
+    from spatialactor_core.experiments.locks import run_lock
+
+    probe = ("import sys; from pathlib import Path; from spatialactor_core.experiments.locks import run_lock\n"
+             "with run_lock(Path(sys.argv[1]), 'run-a', wait=False) as held: print(held)")  # fmt: skip
+
+    def other_process_gets_it() -> bool:
+        out = subprocess.run([sys.executable, "-c", probe, str(tmp_path)], capture_output=True, text=True, check=True)
+        return out.stdout.strip() == "True"
+
+    with run_lock(tmp_path, "run-a", wait=True) as held:
+        assert held and not other_process_gets_it()
+        assert str(__import__("os").getpid()) in (tmp_path / "locks" / "run-a.lock").read_text()  # names its holder
+        with run_lock(tmp_path, "run-b", wait=False) as other:
+            assert other  # one lock per run
+    assert other_process_gets_it()
+
+
+def test_workers_take_the_jobs_no_other_process_holds(table_catalog, tmp_path, monkeypatch):
+    """A worker runs every job of a table except the one another process holds, and writes no
+    table; a worker with a shard is refused."""
+    from spatialactor_core.experiments import tables
+    from spatialactor_core.experiments.locks import run_lock
+
+    ran = []
+    monkeypatch.setattr(tables, "ensure_demos", lambda *a, **k: tmp_path / "demos")
+    monkeypatch.setattr(tables, "_min_per_task", lambda *a: None)
+    monkeypatch.setattr(tables, "run_row", lambda catalog, resolved, **k: ran.append(resolved.hash))
+    jobs, _, _ = plan_jobs(table_catalog, "t", "seeded")
+    busy = jobs[1].resolved
+    args = dict(data_root=tmp_path / "data", runs_dir=tmp_path / "runs", results_dir=tmp_path / "results")
+    with run_lock(tmp_path / "runs", f"{busy.name}-{busy.hash}", wait=False) as held:
+        assert held
+        assert tables.reproduce_table(table_catalog, "t", "seeded", worker=True, **args) is None
+    assert ran == [j.resolved.hash for j in jobs if j.resolved.hash != busy.hash] and len(ran) == len(jobs) - 1
+    assert not (tmp_path / "results").exists()
+    with pytest.raises(ConfigError, match="--worker .* cannot be given a --shard"):
+        tables.reproduce_table(table_catalog, "t", "seeded", worker=True, shard=(0, 2), **args)
+
+
 def test_shard_parsing():
     assert parse_shard(None) == (0, 1)
     assert parse_shard("1/3") == (1, 3)

@@ -1,5 +1,5 @@
-"""`spatialactor reproduce` on the real simulator: a table split over two shards, then written from
-their runs and evaluations, with per-seed success rates and held-out keyframe errors."""
+"""`spatialactor reproduce` on the real simulator: a table split over a shard and a worker, then
+written from their runs and evaluations, with per-seed success rates and held-out keyframe errors."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from spatialactor_core.cli import main
 
 
 @pytest.mark.sim
-def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
+def test_reproduce_in_a_shard_and_a_worker_then_the_table(tmp_path, capsys):
     registry = {"schema": 1, "tables": {}, "scales": {}}  # extends the project's registry.yaml
     registry["tables"]["e2e"] = {"paper": "tab:ablation", "rows": ["rvt2-baseline"], "eval_noise": ["none", "heavy"],
                                  "paper_numbers": {"rvt2-baseline": [81.4, 57.0]}}  # fmt: skip
@@ -34,7 +34,8 @@ def test_reproduce_in_two_shards_then_the_table(tmp_path, capsys):
     assert "shard 1/2 of e2e done" in capsys.readouterr().out
     runs = sorted(p.name for p in (tmp_path / "runs").glob("rvt2-baseline-*"))
     assert len(runs) == 1 and not (tmp_path / "results").exists()
-    assert main([*common, "--shard", "0/2"]) == 0
+    assert main([*common, "--worker"]) == 0  # takes what no process holds: the seed-0 run, the seed-1 one re-used
+    assert "worker of e2e done" in capsys.readouterr().out and not (tmp_path / "results").exists()
     runs = sorted((tmp_path / "runs").glob("rvt2-baseline-*"))
     assert len(runs) == 2
     # episode records (with their timings): re-running an episode would change them

@@ -26,6 +26,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             check_output_dir(path, flag)  # before any demo is generated
     if args.tracking_uri is not None:
         check_tracking_uri(args.tracking_uri)
+    if args.worker and "OMP_NUM_THREADS" not in os.environ:
+        print("worker: set OMP_NUM_THREADS (cores / workers) when workers run side by side: each would take every core")
     if shard[1] > 1 and "OMP_NUM_THREADS" not in os.environ:
         # N shards side by side each taking every core run about 10x slower per step than one
         torch_threads = max(1, (os.cpu_count() or 1) // shard[1])
@@ -36,10 +38,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     path = reproduce_table(
         catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
-        seeds=args.seeds, records=args.records, demos_only=args.demos_only,
+        seeds=args.seeds, records=args.records, demos_only=args.demos_only, worker=args.worker,
     )  # fmt: skip
     if args.demos_only:
         print(f"the demos of {args.table} at scale {args.scale} are in {args.data_root}")
+    elif args.worker:
+        print(f"worker of {args.table} done (jobs held by other workers left to them); run without --worker to write the table")
     elif path is None:
         print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
     else:
@@ -59,6 +63,9 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-uri", default=None, help="mlflow tracking URI (default: sqlite in the runs directory).")
     p.add_argument("--shard", default=None, metavar="I/N",
                    help="Run only jobs I, I+N, ... (seed-major) and write no table; N processes split a table.")
+    p.add_argument("--worker", action="store_true",
+                   help="Run every job no other process holds (a lock per run in the runs directory) and write no "
+                        "table: N workers split a table as they go, whatever their runs cost.")
     p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
                    help="Only these of the scale's training seeds (an interim table; one seed judges no claim).")
     p.add_argument("--records", type=Path, default=None, metavar="DIR",

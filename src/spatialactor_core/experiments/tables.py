@@ -14,6 +14,7 @@ from ..catalog import Catalog, Resolved
 from ..errors import ConfigError
 from .claims import format_claims, judge_claim
 from .jobs import plan_jobs
+from .locks import run_lock
 from .records import RunRecords
 from .report import format_offline, format_rows, machine, plot_rows
 from .rows import aggregate_rows
@@ -46,12 +47,17 @@ def reproduce_table(
     seeds: Sequence[int] | None = None,
     records: Path | None = None,
     demos_only: bool = False,
+    worker: bool = False,
 ) -> Path | None:
     """Run every row of ``table`` at ``scale``; write ``<results>/<table>.json``, ``.md`` and ``.png``.
 
     With ``shard=(i, n)`` only every n-th job from the i-th is run and no table is written: n
     processes (or machines sharing ``runs_dir``) split the work, and a final call without a shard
-    re-uses their finished runs and evaluations and writes the table. With ``seeds`` (a subset of
+    re-uses their finished runs and evaluations and writes the table. With ``worker`` the process
+    runs every job that no other process holds (:func:`~.locks.run_lock`) and writes no table: N
+    workers split a table as they go, so that none waits idle while another trains a longer run;
+    they may also run one after another over several tables. Either way a run is trained and
+    evaluated under its lock, so that two processes never train one run. With ``seeds`` (a subset of
     the scale's training seeds) only those are run, and a table written from a single seed says so
     and judges no claim: one seed has no spread to judge by. With ``records`` (a directory of
     :class:`~.records.RunRecords`, e.g. committed by an earlier machine) recorded evaluations of the
@@ -60,8 +66,11 @@ def reproduce_table(
     ``demos_only`` the table's demo sets are generated (or completed) and nothing else is done.
 
     Raises:
-        ConfigError: an unknown table or scale, or rows that train or evaluate on different suites.
+        ConfigError: an unknown table or scale, rows that train or evaluate on different suites, or
+            ``worker`` with a shard.
     """
+    if worker and shard[1] > 1:
+        raise ConfigError("reproduce: --worker takes the jobs no other process holds; it cannot be given a --shard too")
     jobs, spec, scale_spec = plan_jobs(catalog, table, scale, seeds)
     suites = {j.resolved.config.data.suite for j in jobs}
     if len(suites) != 1:
@@ -83,13 +92,15 @@ def reproduce_table(
         return None
     noises = spec.eval_noise
     index, count = shard
-    results = [
-        (job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
-                      noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,
-                      offline_data=offline_data, records=book))
-        for job in jobs[index::count]
-    ]  # fmt: skip
-    if count > 1:
+    results = []
+    for job in jobs if worker else jobs[index::count]:
+        with run_lock(runs_dir, f"{job.resolved.name}-{job.resolved.hash}", wait=not worker) as held:
+            if not held:  # another worker is on it
+                continue
+            results.append((job, run_row(catalog, job.resolved, data_dir=data_dir, runs_dir=runs_dir,
+                                         noises=noises if job.noise is None else (job.noise,), tracking_uri=tracking_uri,
+                                         offline_data=offline_data, records=book)))  # fmt: skip
+    if count > 1 or worker:
         return None
     rows = aggregate_rows(list(spec.rows), results, noises)
     results_dir.mkdir(parents=True, exist_ok=True)
