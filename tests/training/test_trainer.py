@@ -13,7 +13,7 @@ from safetensors.torch import load_file
 from spatialactor_core import ConfigError, WeightsError
 from spatialactor_core.data.dataset import DatasetError
 from spatialactor_core.checkpoints import latest_checkpoint
-from spatialactor_core.training.trainer import TrainingError, train
+from spatialactor_core.training.trainer import TrainingError, TrainingStopped, train
 from spatialactor_core.workspace import WorkspaceError
 
 from .synthetic import toy_catalog, write_dataset
@@ -65,6 +65,31 @@ def test_resume_continues_to_the_same_result(tmp_path, data, uri):
     b = load_file(str(resumed.checkpoint / "model.safetensors"))
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=key)
+    assert [r["total"] for r in resumed.losses] == pytest.approx([r["total"] for r in straight.losses], rel=1e-4)
+
+
+def test_sigterm_checkpoints_the_finished_step_and_stops(tmp_path, data, uri):
+    """A scheduler's SIGTERM ends training after the step in progress, checkpointed, with the
+    handler given back; the resumed run ends where the uninterrupted one does."""
+    import os
+    import signal
+
+    cat = toy_catalog(tmp_path)
+    before = signal.getsignal(signal.SIGTERM)
+
+    def term_at_2(step, record):
+        if step == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    runs = tmp_path / "runs"
+    with pytest.raises(TrainingStopped, match="stopped by SIGTERM after step 2 of 6, checkpointed there; .*--resume"):
+        train(cat, cat.resolve("toy"), data_dir=data, runs_dir=runs, progress=False, tracking_uri=uri, on_step=term_at_2)
+    assert signal.getsignal(signal.SIGTERM) is before
+    run_dir = next(runs.glob("toy-*"))
+    assert latest_checkpoint(run_dir).name == "step-0000002"  # not the step before: nothing lost
+    resumed = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=runs, progress=False, resume=True, tracking_uri=uri)
+    straight = train(cat, cat.resolve("toy"), data_dir=data, runs_dir=tmp_path / "straight", progress=False,
+                     tracking_uri=uri)  # fmt: skip
     assert [r["total"] for r in resumed.losses] == pytest.approx([r["total"] for r in straight.losses], rel=1e-4)
 
 

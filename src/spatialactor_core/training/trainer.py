@@ -29,13 +29,18 @@ from ..seeds import step_seed
 from ..sensors import PROPRIO_DIM, PROPRIO_LAYOUT
 from ..workspace import check_targets_inside
 from .augment import SE3Augmentation
+from .stop import StopRequest
 from .targets import make_target
 
-__all__ = ["TrainResult", "TrainingError", "run_dir_for", "train"]
+__all__ = ["TrainResult", "TrainingError", "TrainingStopped", "run_dir_for", "train"]
 
 
 class TrainingError(SpatialActorError):
     """Training cannot continue (a non-finite loss, a config mismatch on resume)."""
+
+
+class TrainingStopped(TrainingError):
+    """Training was asked to stop (SIGTERM) and did, after checkpointing the step it had finished."""
 
 
 @dataclass
@@ -106,6 +111,8 @@ def train(
             that differs from the run's; an unknown ``device`` or a GPU this machine lacks; a
             ``runs_dir`` that is a file or read-only; a tracking URI mlflow cannot use.
         TrainingError: a non-finite loss (the step and the loss terms are named).
+        TrainingStopped: SIGTERM arrived; the step in progress was finished and checkpointed, and
+            the same call with ``resume=True`` continues from it.
         DatasetError: a missing or empty dataset, or a damaged episode file (named, before any step).
     """
     from ..data.dataset import KeyframeDataset, collate
@@ -210,6 +217,7 @@ def train(
     bar = _progress(progress and rank == 0, start_step, tcfg.steps)
     last_ckpt_time = time.monotonic()
     module.train()
+    stop = StopRequest().install()  # SIGTERM: finish the step, checkpoint it, stop
     try:
         for step in range(start_step, tcfg.steps):
             step_start = time.perf_counter()
@@ -253,7 +261,8 @@ def train(
                 on_step(step + 1, record)
             done = step + 1 == tcfg.steps
             due = (step + 1) % tcfg.checkpoint_every == 0 or step + 1 in milestones
-            if rank == 0 and (done or due or time.monotonic() - last_ckpt_time > 300):
+            stopping = stop.agreed(world, dev) and not done
+            if rank == 0 and (done or due or stopping or time.monotonic() - last_ckpt_time > 300):
                 ckpt = save_training_state(
                     run_dir, step + 1, policy, optimizer,
                     {"config_hash": resolved.hash, "config_name": resolved.name, "losses": losses,
@@ -263,11 +272,18 @@ def train(
                     retain=frozenset(milestones),
                 )  # fmt: skip
                 last_ckpt_time = time.monotonic()
+            if stopping:
+                name = stop.requested.name if stop.requested is not None else "a signal"
+                raise TrainingStopped(
+                    f"{run_dir}: stopped by {name} after step {step + 1} of {tcfg.steps}, checkpointed there; "
+                    "run the same command with --resume to continue"
+                )
     except BaseException as exc:
         if rank == 0:
-            tracker.finish("KILLED" if isinstance(exc, KeyboardInterrupt) else "FAILED")
+            tracker.finish("KILLED" if isinstance(exc, (KeyboardInterrupt, TrainingStopped)) else "FAILED")
         raise
     finally:
+        stop.restore()
         bar.close()
     if world > 1:
         import torch.distributed as dist
