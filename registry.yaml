@@ -138,6 +138,13 @@ tables:
            rvt2-baseline-virtual-2stage]
     eval_noise: [none, heavy]
     train_noise: matched
+    # the reading the table is for: whether the paper's setting (virtual views, two stages) beats the
+    # cameras at this scale, for SpatialActor and for the baseline, clean and under Heavy noise
+    claims:
+      - {text: "Virtual views with the zoomed stage beat the cameras (RVT: 27.2 % on input cameras)", better: spatialactor-virtual-2stage, than: spatialactor, noise: none}
+      - {text: "Virtual views with the zoomed stage beat the cameras under heavy noise", better: spatialactor-virtual-2stage, than: spatialactor, noise: heavy}
+      - {text: "The same for the entangled baseline", better: rvt2-baseline-virtual-2stage, than: rvt2-baseline, noise: none}
+      - {text: "The same for the entangled baseline under heavy noise", better: rvt2-baseline-virtual-2stage, than: rvt2-baseline, noise: heavy}
 
 # Budgets: `set` is applied to every row after the preset (same data, steps and seeds for all).
 scales:
