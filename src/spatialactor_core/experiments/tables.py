@@ -119,7 +119,7 @@ def reproduce_table(
     }  # fmt: skip
     shown = f"`{command}`"
     if scale_spec.script:
-        shown = f"`bash {scale_spec.script}` (its shards, then `{command}`)"
+        shown = f"`bash {scale_spec.script}` (its workers, then `{command}`)"
     md = [f"# {table} ({spec.paper or ''}), scale `{scale}`", "", f"Command: {shown}", "",
           f"Machine: {machine()}", "", f"Success rates in %, {spread_shown}; {trained}.", ""]  # fmt: skip
     partial = seeds is not None and trained_seeds != list(scale_spec.seeds or [])
