@@ -101,7 +101,8 @@ def offline_eval_run(checkpoint: Path, run_dir: Path, data_dir: Path, noise: str
 def task_mean_errors(train: Any, heldout: Any) -> dict[str, Any]:
     """The reference a learned policy has to beat: predict, for every held-out keyframe, the mean
     target position of its task's training keyframes (it knows the task, not the scene). Returns
-    the suite's mean translation error (cm) and share within 5 cm, per task and averaged."""
+    the suite's mean translation error (cm), share within 5 cm and share of first keyframes within
+    5 cm, per task and averaged."""
     def targets(dataset: Any) -> dict[str, list[np.ndarray]]:
         out: dict[str, list[np.ndarray]] = {}
         for task, xyz in dataset.target_positions():
@@ -112,8 +113,14 @@ def task_mean_errors(train: Any, heldout: Any) -> dict[str, Any]:
     missing = sorted(set(held_xyz) - set(train_xyz))
     if missing:
         raise ValueError(f"task-mean reference: no training keyframes of {', '.join(missing)}")
+    first: dict[str, list[bool]] = {}  # per task, in target_positions' (item) order
+    for task, _, k in heldout.keyframe_index():
+        first.setdefault(task, []).append(k == 0)
     tasks = {}
     for task, xyz in sorted(held_xyz.items()):
         err = np.linalg.norm(np.stack(xyz) - np.mean(train_xyz[task], axis=0), axis=-1)
-        tasks[task] = {"keyframes": len(xyz), "trans_cm": 100 * float(err.mean()), "within_5cm": float((err <= 0.05).mean())}
-    return {"tasks": tasks, **{k: float(np.mean([t[k] for t in tasks.values()])) for k in ("trans_cm", "within_5cm")}}
+        near = err <= 0.05
+        tasks[task] = {"keyframes": len(xyz), "trans_cm": 100 * float(err.mean()), "within_5cm": float(near.mean()),
+                       "first_within_5cm": float(near[np.asarray(first[task])].mean())}  # fmt: skip
+    suite = {k: float(np.mean([t[k] for t in tasks.values()])) for k in ("trans_cm", "within_5cm", "first_within_5cm")}
+    return {"tasks": tasks, **suite}

@@ -128,6 +128,9 @@ def test_task_mean_reference(tmp_path):
     expected = 100 * (xyz - xyz.mean(0)).norm(dim=-1).mean().item()
     result = task_mean_errors(train_set, train_set)
     assert result["trans_cm"] == pytest.approx(expected, rel=1e-6) and result["tasks"]["SA-Synthetic-v1"]["keyframes"] == 6
+    first = torch.tensor([k == 0 for _, _, k in train_set.keyframe_index()])
+    near = (xyz - xyz.mean(0)).norm(dim=-1) <= 0.05
+    assert result["first_within_5cm"] == pytest.approx(near[first].double().mean().item())
 
     class Other:
         def target_positions(self):

@@ -144,7 +144,8 @@ def reproduce_table(
                "the gripper where the demo put it), rotation error in degrees, gripper-state accuracy.",
                "", format_offline(rows, noises), "",
                f"Reference: predicting each held-out keyframe at the mean target of its task's training keyframes "
-               f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm).", ""]  # fmt: skip
+               f"gives {reference['trans_cm']:.1f} cm ({100 * reference['within_5cm']:.1f} % within 5 cm, "
+               f"{100 * reference['first_within_5cm']:.1f} % of first keyframes).", ""]  # fmt: skip
     reference_cm = payload.get("offline_reference", {}).get("trans_cm")
     if spec.claims:
         judged = [judge_claim(c, rows, reference_cm, len(trained_seeds) or None) for c in spec.claims]
