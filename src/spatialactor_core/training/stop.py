@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import signal
 import threading
-from types import FrameType, TracebackType
+from types import FrameType
 from typing import Any
 
 import torch
@@ -16,11 +16,12 @@ __all__ = ["StopRequest"]
 
 
 class StopRequest:
-    """A context in which SIGTERM sets :attr:`requested` instead of ending the process.
+    """Between :meth:`install` and :meth:`restore`, SIGTERM sets :attr:`requested` instead of
+    ending the process.
 
     The handler is installed only in the main thread (Python delivers signals there) and the one
-    it replaced comes back on exit. Under DDP, :meth:`agreed` makes every process stop at the same
-    step: one that got the signal stops them all."""
+    it replaced comes back on restore. Under DDP, :meth:`agreed` makes every process stop at the
+    same step: one that got the signal stops them all."""
 
     def __init__(self) -> None:
         self.requested: signal.Signals | None = None
@@ -43,12 +44,6 @@ class StopRequest:
             signal.signal(signal.SIGTERM, self._previous)
             self._installed = False
 
-    def __enter__(self) -> StopRequest:
-        return self.install()
-
-    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        self.restore()
-
     def agreed(self, world: int, device: torch.device) -> bool:
         """Whether to stop after this step: the signal seen by this process, or under DDP by any."""
         if world == 1:
@@ -57,6 +52,7 @@ class StopRequest:
 
         flag = torch.tensor([1.0 if self.requested is not None else 0.0], device=device)
         dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-        if flag.item() > 0 and self.requested is None:
+        stop = flag.item() > 0
+        if stop and self.requested is None:  # another process got it
             self.requested = signal.SIGTERM
-        return flag.item() > 0
+        return stop

@@ -272,10 +272,9 @@ def train(
                     retain=frozenset(milestones),
                 )  # fmt: skip
                 last_ckpt_time = time.monotonic()
-            if stopping:
-                name = stop.requested.name if stop.requested is not None else "a signal"
+            if stopping:  # agreed() has set stop.requested
                 raise TrainingStopped(
-                    f"{run_dir}: stopped by {name} after step {step + 1} of {tcfg.steps}, checkpointed there; "
+                    f"{run_dir}: stopped by {stop.requested.name} after step {step + 1} of {tcfg.steps}, checkpointed there; "
                     "run the same command with --resume to continue"
                 )
     except BaseException as exc:
