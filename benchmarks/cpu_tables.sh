@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The cpu-scale tables (benchmarks/results/{ablation,noise,views}.{json,md,png}), end to end on a
+# The cpu-scale tables (benchmarks/results/{ablation,noise_clean_trained,noise,views}.{json,md,png}), end to end on a
 # 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
 # table's runs of that seed split over two single-threaded workers (each takes the next run no
 # other holds: `reproduce --worker`; logs in RUNS/logs/seed<S>-worker<W>.log) and every table written from
@@ -8,9 +8,10 @@
 # paper's other tables (backbone, view, data_scaling, fewshot, depth_expert) from training seed 0
 # alone, so that every ablation has run once before any is replicated. Every step resumes: re-run after a
 # kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
-# three tables is about 20 runs: at ~25 min per run (Intel Xeon) ~4 hours on two cores; on an AMD
-# EPYC (Zen 1) 30-50 min of training per run (1.7-3.3 s per step, the entangled baseline fastest)
-# plus ~5 of evaluation, ~7 hours. Nothing else should run beside it: a third process slows both
+# tables is about 20 runs and 26 evaluations of 30 episodes: at ~25 min per run (Intel Xeon) ~4 hours
+# on two cores; on an AMD EPYC (Zen 1) 30-75 min of training per run (1.7-3.3 s per step, the
+# entangled baseline fastest, a two-stage run 1.65 times a one-stage one) plus ~5 of evaluation
+# each, ~9 hours. Nothing else should run beside it: a third process slows both
 # workers (3-4.5 s per step seen with tests running).
 #
 # Every finished evaluation is also recorded under RECORDS (benchmarks/results/runs/cpu: small json
@@ -41,9 +42,12 @@ WEIGHTS=${WEIGHTS:-benchmarks/weights}
 LOGS=${LOGS:-$RUNS/logs}
 RESULTS=${RESULTS:-benchmarks/results}
 RECORDS=${RECORDS:-$RESULTS/runs/cpu}
-# views before noise: the views table says whether the cpu-scale tables should look through the
-# cameras or RVT-2's virtual views, so its first seed is wanted before more seeds of the others
-TABLES=${TABLES:-ablation views noise}
+# noise_clean_trained right after ablation: it trains nothing, it evaluates the ablation table's
+# clean runs under the three noise levels, best while their checkpoints are on this machine (a fresh
+# machine trains them again). views before noise: the views table says whether the cpu-scale tables
+# should look through the cameras or RVT-2's virtual views, so its first seed is wanted before more
+# seeds of the others
+TABLES=${TABLES:-ablation noise_clean_trained views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
@@ -58,7 +62,7 @@ pretrain_expert() {
     --batch-size 16 --lr 0.001 --seed 0 --threads 1 --resume --no-progress
 }
 pretrain_expert depth_anything_v2 spatialactor-expert-tiny
-# the training demos and the held-out demos of the keyframe errors (the three tables share them),
+# the training demos and the held-out demos of the keyframe errors (the four tables share them),
 # generated here, before the workers start, so that two processes never write one demo set; from the
 # seeds the records' demos were made of (a plan that failed on their machine may succeed on this one,
 # or the other way round)
