@@ -100,21 +100,29 @@ run_seed() {
 
 # the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
 # that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
-# (one camera), 4 for data_scaling (16 to 320 demos per task; its 320-per-task demos first, ~30
-# minutes), 2 pre-training runs on the core suite and 2 fine-tuning runs for fewshot, and 2 for
-# depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny expert is pre-trained
-# the same way first unless committed: benchmarks/results/depth_expert.md compares the two offline).
-ONCE_TABLES=${ONCE_TABLES:-backbone view data_scaling fewshot depth_expert}
+# (one camera), 2 for depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny
+# expert is pre-trained the same way first unless committed: benchmarks/results/depth_expert.md
+# compares the two offline), 4 for data_scaling (16 to 320 demos per task) and 2 pre-training runs
+# on the core suite and 2 fine-tuning runs for fewshot. ONCE_TABLES train on the demos above and
+# start at once; ONCE_TABLES_OWN_DEMOS have demo sets of their own (data_scaling's 320 per task, ~30
+# minutes on 2 cores, and fewshot's core suite), generated after the first pass, so that a fresh
+# machine trains before it generates demos that only later runs need.
+ONCE_TABLES=${ONCE_TABLES:-backbone view depth_expert}
+ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS:-data_scaling fewshot}
 run_once_tables() {
   local table
-  if [[ " $ONCE_TABLES " == *" depth_expert "* ]]; then
+  if [[ " $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS " == *" depth_expert "* ]]; then
     pretrain_expert zoedepth spatialactor-zoedepth-tiny
   fi
-  for table in $ONCE_TABLES; do  # every demo set before the workers start
+  for table in $ONCE_TABLES; do  # no demos to generate unless DATA lacks the set above
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
   done
-  run_workers once 0 $ONCE_TABLES
-  for table in $ONCE_TABLES; do
+  if [[ -n "${ONCE_TABLES// }" ]]; then run_workers once 0 $ONCE_TABLES; fi
+  for table in $ONCE_TABLES_OWN_DEMOS; do  # every demo set before the workers start
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
+  done
+  if [[ -n "${ONCE_TABLES_OWN_DEMOS// }" ]]; then run_workers once-own-demos 0 $ONCE_TABLES_OWN_DEMOS; fi
+  for table in $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
   done
 }
