@@ -28,6 +28,8 @@
 #   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=benchmarks/weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
 #   SEEDS="0" bash benchmarks/cpu_tables.sh         # the first seed of every table (interim tables)
+#   .venv/bin/spatialactor reproduce views --scale cpu --status --records benchmarks/results/runs/cpu --runs runs
+#                                                   # what is recorded, in training here and left of a table
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

@@ -499,3 +499,41 @@ def test_a_value_of_one_training_seed_is_shown_without_a_spread():
     offline["heavy"]["first_within_5cm"] = (0.625, 0.0)
     assert "| 2.6 | 89.4 | 62.5 | 19.2 | 99.2 |" in format_offline([one], ("heavy",))
     assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))
+
+
+def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path):
+    """`reproduce --status` reads the records (on any training demos) and the runs directory's
+    checkpoints: one evaluation recorded, one run part-trained, the rest to train; nothing is
+    written and no lock is taken."""
+    from spatialactor_core.checkpoints.training import CONFIG_FILE, LATEST_FILE, OPTIMIZER_FILE, STATE_FILE, WEIGHTS_FILE
+    from spatialactor_core.experiments import format_status, table_status
+    from spatialactor_core.experiments.records import RunRecords, weights_digests
+    from spatialactor_core.experiments.locks import run_lock
+
+    jobs, _, _ = plan_jobs(table_catalog, "tm", "seeded", seeds=[3])
+    done, training = jobs[0].resolved, jobs[1].resolved
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"config": {}, "episodes": {}, "summary": {"mean": 0.5, "std": 0.0, "episodes": 30}}))
+    book = RunRecords(tmp_path / "records")
+    weights = weights_digests(table_catalog, done.config.pipeline.model_dump(mode="json"))
+    run = f"{done.name}-{done.hash}"
+    book.save_eval(f"{run}-r0123abcd", jobs[0].noise, done.eval_hash, results, {"weights": weights, "train_seconds": 600.0})
+    book.save_offline(f"{run}-r0123abcd", jobs[0].noise, "e" * 16, {"trans_cm": 2.25}, {"weights": weights})
+    ckpt = tmp_path / "runs" / f"{training.name}-{training.hash}-d89abcdef" / "checkpoints"
+    (ckpt / "step-0000005").mkdir(parents=True)
+    for name in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE):
+        (ckpt / "step-0000005" / name).write_text("{}")
+    (ckpt / LATEST_FILE).write_text("step-0000005")
+    before = sorted(p for p in tmp_path.rglob("*"))
+
+    states = table_status(table_catalog, "tm", "seeded", seeds=[3], records=tmp_path / "records", runs_dir=tmp_path / "runs")
+    assert [(s.row, s.noise) for s in states] == [(j.row, j.noise) for j in jobs]
+    assert [s.state for s in states] == ["recorded", "at step 5 of 7", "to train", "to train"]
+    assert states[0].success == 0.5 and states[0].trans_cm == 2.25
+    text = format_status("tm", "seeded", states)
+    assert "| base-row | 3 | none |" in text and "50.0 % (15 / 30) | 2.2 cm |" in text
+    assert "1 of 4 evaluations recorded; 4 runs, of which 2 to train from the start and 1 to resume from a checkpoint here (at steps 5)" in text
+    assert "Training time recorded for 1 of its runs: 0.2 hours in all, a median of 10 minutes" in text
+    assert sorted(p for p in tmp_path.rglob("*")) == before  # nothing written, no lock file made
+    with run_lock(tmp_path / "runs", f"{training.name}-{training.hash}", wait=False) as held:
+        assert held

@@ -19,6 +19,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..outdirs import check_output_dir
     from ..tracking import check_tracking_uri
 
+    if args.status:  # reads the records and the runs directory only
+        from .status import format_status, table_status
+
+        states = table_status(catalog_from_args(args), args.table, args.scale, seeds=args.seeds, records=args.records,
+                              runs_dir=args.runs)  # fmt: skip
+        print(format_status(args.table, args.scale, states), end="")
+        return 0
     shard = parse_shard(args.shard)
     for flag, path in (("--data-root", args.data_root), ("--runs", args.runs), ("--results", args.results),
                        ("--records", args.records)):
@@ -74,4 +81,7 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--demos-only", action="store_true",
                    help="Generate (or complete) the table's demo sets, training and held-out, and stop: before "
                         "shards start, so that two processes never write one demo set.")
+    p.add_argument("--status", action="store_true",
+                   help="Say what is recorded (--records), in training here (--runs) and left of the table, and stop: "
+                        "generates, trains and locks nothing.")
     p.set_defaults(func=cmd_reproduce)

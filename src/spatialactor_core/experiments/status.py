@@ -1,0 +1,141 @@
+"""What a table's campaign has done and what is left (``spatialactor reproduce TABLE --status``).
+
+A cpu-scale table is tens of runs spread over machines: each finished evaluation lives in the run
+records (committed), a run in training lives in this machine's runs directory. The status reads
+both and nothing else: it generates no demos, trains nothing and takes no lock (probing a run's
+lock would hold it for an instant, long enough for a worker to skip that run).
+
+Records are matched by entry, config hash, evaluation protocol, noise level and pretrained weights,
+and on any training demos (their recipe is only known where the demos are): a run recorded on
+other demos shows as recorded here, and ``reproduce`` itself says so and trains it again.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..catalog import Catalog
+from ..checkpoints import latest_checkpoint
+from .jobs import plan_jobs
+from .records import RunRecords, weights_digests
+
+__all__ = ["EvalStatus", "format_status", "table_status"]
+
+
+@dataclass(frozen=True)
+class EvalStatus:
+    """One evaluation a table needs: a row's run (seed, training noise) at one noise level."""
+
+    row: str
+    seed: int | None
+    noise: str
+    run: str  # <entry>-<config hash>: the run's name in the records and the runs directory
+    steps: int  # the steps the run trains
+    recorded: bool  # its evaluation is in the records
+    success: float | None = None  # recorded mean success
+    episodes: int | None = None
+    trans_cm: float | None = None  # recorded held-out translation error
+    step: int | None = None  # the newest checkpoint in the runs directory, if any
+    train_seconds: float | None = None  # recorded training cost (records made since it is kept)
+
+    @property
+    def state(self) -> str:
+        if self.recorded:
+            return "recorded"
+        if self.step is None:
+            return "to train"
+        if self.step >= self.steps:
+            return "to evaluate"
+        return f"at step {self.step} of {self.steps}"
+
+
+def _checkpoint_step(runs_dir: Path | None, run: str) -> int | None:
+    """The step of the newest complete checkpoint of ``run`` under ``runs_dir`` (any training demos)."""
+    if runs_dir is None:
+        return None
+    steps = []
+    for run_dir in Path(runs_dir).glob(f"{run}-d*"):
+        if (ckpt := latest_checkpoint(run_dir)) is not None:
+            steps.append(int(ckpt.name.removeprefix("step-")))
+    return max(steps, default=None)
+
+
+def _recorded(
+    book: RunRecords | None, run: str, noise: str, eval_hash: str, weights: dict[str, str]
+) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """The evaluation and held-out record of ``run`` at ``noise``, on whichever training demos."""
+    if book is None:
+        return None, None
+    for recorded in sorted(Path(book.root).glob(f"{run}-r*")):
+        if (found := book.load_eval(recorded.name, noise, eval_hash, weights)) is not None:
+            offline = None
+            for path in sorted(recorded.glob(f"offline-{noise}-r*.json")):
+                offline = book.load_offline(recorded.name, noise, path.stem.rsplit("-r", 1)[1], weights)
+            return found, offline
+    return None, None
+
+
+def table_status(
+    catalog: Catalog,
+    table: str,
+    scale: str,
+    *,
+    seeds: Sequence[int] | None = None,
+    records: Path | None = None,
+    runs_dir: Path | None = None,
+) -> list[EvalStatus]:
+    """Every evaluation of ``table`` at ``scale`` (of ``seeds``), in the order ``reproduce`` runs
+    them, with what the records and ``runs_dir`` hold of it."""
+    jobs, spec, _ = plan_jobs(catalog, table, scale, seeds)
+    book = None if records is None else RunRecords(Path(records))
+    out = []
+    for job in jobs:
+        resolved = job.resolved
+        run = f"{resolved.name}-{resolved.hash}"
+        weights = weights_digests(catalog, resolved.config.pipeline.model_dump(mode="json")) if book else {}
+        step = _checkpoint_step(runs_dir, run)
+        for noise in (job.noise,) if job.noise is not None else spec.eval_noise:
+            found, offline = _recorded(book, run, noise, resolved.eval_hash, weights)
+            summary = (found or {}).get("summary", {})
+            cost = (found or {}).get("provenance", {}).get("train_seconds")
+            out.append(EvalStatus(
+                job.row, job.seed, noise, run, resolved.config.train.steps, found is not None,
+                success=summary.get("mean"), episodes=summary.get("episodes"),
+                trans_cm=None if offline is None else offline.get("trans_cm"), step=step,
+                train_seconds=cost or None,  # 0: a run that was only evaluated here
+            ))  # fmt: skip
+    return out
+
+
+def format_status(table: str, scale: str, states: Sequence[EvalStatus]) -> str:
+    """A markdown table of ``states`` and what is left: evaluations, runs to train (resumed or
+    not) and, where records carry their training time, the runs' recorded cost."""
+    lines = [f"# {table} at scale {scale}: status", "",
+             "| row | seed | noise | run | state | success | held-out translation |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for s in states:
+        success = "" if s.success is None else f"{100 * s.success:.1f} % ({round(s.success * (s.episodes or 0))} / {s.episodes})"
+        trans = "" if s.trans_cm is None else f"{s.trans_cm:.1f} cm"
+        seed = "-" if s.seed is None else str(s.seed)
+        lines.append(f"| {s.row} | {seed} | {s.noise} | {s.run} | {s.state} | {success} | {trans} |")
+    runs: dict[str, list[EvalStatus]] = {}
+    for s in states:
+        runs.setdefault(s.run, []).append(s)
+    to_train = [r for r, ss in runs.items() if not all(s.recorded for s in ss) and ss[0].step is None]
+    resumable = {r: ss[0].step for r, ss in runs.items()
+                 if not all(s.recorded for s in ss) and ss[0].step is not None and ss[0].step < ss[0].steps}  # fmt: skip
+    recorded = sum(s.recorded for s in states)
+    lines += ["", f"{recorded} of {len(states)} evaluations recorded; {len(runs)} runs, of which "
+              f"{len(to_train)} to train from the start and {len(resumable)} to resume from a checkpoint here"
+              + (f" (at steps {', '.join(str(v) for v in resumable.values())})" if resumable else "") + "."]  # fmt: skip
+    costs = {s.run: s.train_seconds for s in states if s.train_seconds}
+    if costs:
+        hours = sum(costs.values()) / 3600
+        median = statistics.median(costs.values()) / 60
+        lines.append(f"Training time recorded for {len(costs)} of its runs: {hours:.1f} hours in all, a median of "
+                     f"{median:.0f} minutes per run (the sum of its step times, on the machines the records name).")  # fmt: skip
+    return "\n".join(lines) + "\n"
