@@ -89,6 +89,6 @@ def test_reproduce_in_a_shard_and_a_worker_then_the_table(tmp_path, capsys):
     first = json.loads((tmp_path / "results" / "e2e.json").read_text())
     assert [{k: r[k] for k in keys} for r in again["rows"]] == [{k: r[k] for k in keys} for r in first["rows"]]
     sources = again["records"].pop("sources")
-    assert again["records"] == {"dir": str(tmp_path / "records"), "evaluations": 4, "reused": 4}
+    assert again["records"] == {"dir": "../records", "evaluations": 4, "reused": 4}  # from the table's directory
     assert len(sources) == 1 and " on " in sources[0]  # one commit, one machine
-    assert "4 of the 4 evaluations re-used" in (tmp_path / "fresh" / "e2e.md").read_text()
+    assert "Run records: [../records](../records) (4 of the 4 evaluations re-used" in (tmp_path / "fresh" / "e2e.md").read_text()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -131,9 +132,11 @@ def reproduce_table(
     reused = sum(len(r.recorded) for r in rows)
     if records is not None:
         sources = sorted({src for r in rows for src in r.sources})
-        payload["records"] = {"dir": str(records), "evaluations": evaluations, "reused": reused, "sources": sources}
-        md += [f"Run records: `{records}` ({reused} of the {evaluations} evaluations re-used from it, the others run "
-               "here and recorded)" + (f"; recorded at {', '.join(sources)}." if sources else "."), ""]  # fmt: skip
+        # relative to the table's directory, as the committed table and its records are laid out on any machine
+        shown = Path(os.path.relpath(Path(records).resolve(), Path(results_dir).resolve())).as_posix()
+        payload["records"] = {"dir": shown, "evaluations": evaluations, "reused": reused, "sources": sources}
+        md += [f"Run records: [{shown}]({shown}) ({reused} of the {evaluations} evaluations re-used from them, the "
+               "others run here and recorded)" + (f"; recorded at {', '.join(sources)}." if sources else "."), ""]  # fmt: skip
     if offline_data is not None:
         reference = _task_mean_reference(jobs[0].resolved, data_dir, offline_data)
         payload["offline_reference"] = reference
