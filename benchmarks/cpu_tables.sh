@@ -28,8 +28,7 @@
 #   bash benchmarks/cpu_tables.sh                   # DATA=data RUNS=runs WEIGHTS=benchmarks/weights by default
 #   TABLES="views" bash benchmarks/cpu_tables.sh    # one table (runs shared with others are re-used)
 #   SEEDS="0" bash benchmarks/cpu_tables.sh         # the first seed of every table (interim tables)
-#   .venv/bin/spatialactor reproduce views --scale cpu --status --records benchmarks/results/runs/cpu --runs runs
-#                                                   # what is recorded, in training here and left of a table
+#   bash benchmarks/cpu_tables.sh --status          # what is recorded, in training here and left of each table
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -51,9 +50,23 @@ RECORDS=${RECORDS:-$RESULTS/runs/cpu}
 # seeds of the others
 TABLES=${TABLES:-ablation noise_clean_trained views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
+# the paper's other tables, run once after the first seed (run_once_tables, below)
+ONCE_TABLES=${ONCE_TABLES:-backbone view depth_expert}
+ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS:-data_scaling fewshot}
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
+# `bash benchmarks/cpu_tables.sh --status`: what is recorded, in training here and left of every
+# table (`reproduce --status`: reads the records and RUNS, changes nothing), then stop
+if [[ "${1:-}" == --status ]]; then
+  for table in $TABLES; do
+    $SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $SEEDS; echo
+  done
+  for table in $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS; do
+    $SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds 0; echo
+  done
+  exit 0
+fi
 mkdir -p "$LOGS" "$RECORDS"
 
 # the frozen expert KIND pre-trained in simulation into WEIGHTS/NAME, unless it is there (one recipe for both kinds)
@@ -109,8 +122,6 @@ run_seed() {
 # start at once; ONCE_TABLES_OWN_DEMOS have demo sets of their own (data_scaling's 320 per task, ~30
 # minutes on 2 cores, and fewshot's core suite), generated after the first pass, so that a fresh
 # machine trains before it generates demos that only later runs need.
-ONCE_TABLES=${ONCE_TABLES:-backbone view depth_expert}
-ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS:-data_scaling fewshot}
 run_once_tables() {
   local table
   if [[ " $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS " == *" depth_expert "* ]]; then

@@ -532,7 +532,7 @@ def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lo
     assert states[0].success == 0.5 and states[0].trans_cm == 2.25
     text = format_status("tm", "seeded", states)
     assert "| base-row | 3 | none |" in text and "50.0 % (15 / 30) | 2.2 cm |" in text
-    assert "1 of 4 evaluations recorded; 4 runs, of which 2 to train from the start and 1 to resume from a checkpoint here (at steps 5)" in text
+    assert "1 of 4 evaluations recorded; 4 runs, of which 2 to train from the start and 1 part-trained here (newest checkpoints at steps 5)" in text
     assert "Training time recorded for 1 of its runs: 0.2 hours in all, a median of 10 minutes" in text
     assert sorted(p for p in tmp_path.rglob("*")) == before  # nothing written, no lock file made
     with run_lock(tmp_path / "runs", f"{training.name}-{training.hash}", wait=False) as held:

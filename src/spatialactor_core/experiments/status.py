@@ -5,9 +5,11 @@ records (committed), a run in training lives in this machine's runs directory. T
 both and nothing else: it generates no demos, trains nothing and takes no lock (probing a run's
 lock would hold it for an instant, long enough for a worker to skip that run).
 
-Records are matched by entry, config hash, evaluation protocol, noise level and pretrained weights,
-and on any training demos (their recipe is only known where the demos are): a run recorded on
-other demos shows as recorded here, and ``reproduce`` itself says so and trains it again.
+A row's pre-training run (``train.init_from: entry:NAME``, the few-shot table's) is not listed: it
+is trained with its row. Records are matched by entry, config hash, evaluation protocol, noise
+level and pretrained weights, and on any training demos (their recipe is only known where the demos
+are): a run recorded on other demos shows as recorded here, and ``reproduce`` itself says so and
+trains it again.
 """
 
 from __future__ import annotations
@@ -130,8 +132,9 @@ def format_status(table: str, scale: str, states: Sequence[EvalStatus]) -> str:
                  if not all(s.recorded for s in ss) and ss[0].step is not None and ss[0].step < ss[0].steps}  # fmt: skip
     recorded = sum(s.recorded for s in states)
     lines += ["", f"{recorded} of {len(states)} evaluations recorded; {len(runs)} runs, of which "
-              f"{len(to_train)} to train from the start and {len(resumable)} to resume from a checkpoint here"
-              + (f" (at steps {', '.join(str(v) for v in resumable.values())})" if resumable else "") + "."]  # fmt: skip
+              f"{len(to_train)} to train from the start and {len(resumable)} part-trained here"
+              + (f" (newest checkpoints at steps {', '.join(str(v) for v in resumable.values())})" if resumable else "")
+              + "."]  # fmt: skip
     costs = {s.run: s.train_seconds for s in states if s.train_seconds}
     if costs:
         hours = sum(costs.values()) / 3600
