@@ -93,9 +93,12 @@ tables:
     rows: [spatialactor-dino, spatialactor]
     paper_numbers: {spatialactor-dino: [86.5], spatialactor: [87.4]}
   view:
+    # Both rows on RVT-2's virtual views with the zoomed second stage, the paper's setting: the head
+    # triangulates the views' heatmaps, so one real camera cannot place a point along its ray (it is
+    # refused), while one camera's point cloud renders into the three virtual views as four do.
     paper: tab:view
-    rows: [spatialactor-single-view, spatialactor]
-    paper_numbers: {spatialactor-single-view: [80.0], spatialactor: [87.4]}
+    rows: [spatialactor-single-view, spatialactor-virtual-2stage]
+    paper_numbers: {spatialactor-single-view: [80.0], spatialactor-virtual-2stage: [87.4]}
   data_scaling:
     paper: tab:data_scaling
     rows: [spatialactor-demos-25, spatialactor-demos-50, spatialactor, spatialactor-demos-200, spatialactor-demos-500]
@@ -238,8 +241,9 @@ configs:
       depth_expert: {kind: depth_anything_v2, variant: tiny, weights: {name: spatialactor-expert-tiny}}
 
   spatialactor-single-view:
+    description: The front camera alone, its point cloud rendered into the virtual views, two stages.
     paper: {table: tab:view, row: "single view, front (80.0)"}
-    base: spatialactor
+    base: spatialactor-virtual-2stage
     override:
       model: {views: [front]}
 

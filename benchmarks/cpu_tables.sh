@@ -115,7 +115,7 @@ run_seed() {
 
 # the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
 # that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
-# (one camera), 2 for depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny
+# (the front camera alone, on virtual views with two stages), 2 for depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny
 # expert is pre-trained the same way first unless committed: benchmarks/results/depth_expert.md
 # compares the two offline), 4 for data_scaling (16 to 320 demos per task) and 2 pre-training runs
 # on the core suite and 2 fine-tuning runs for fewshot. ONCE_TABLES train on the demos above and

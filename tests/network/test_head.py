@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from torch.testing import assert_close
 
 from spatialactor_builtins.config import HeatmapSE3Config
 from spatialactor_builtins.head import ConvexUp, build_heatmap_se3
 from spatialactor_core.build import BuildContext
+from spatialactor_core.config.base import VirtualViewsConfig
+from spatialactor_core.errors import ConfigError, ObservationError
 from spatialactor_core.geometry import project_points
 from spatialactor_core.interfaces import ActionTarget, HeadOutput
 from spatialactor_core.rotation import bins_to_euler, euler_to_quat
@@ -42,6 +45,21 @@ def test_lift_recovers_the_point_whose_projections_peak_the_heatmaps() -> None:
     lo, hi = tiny_model_config().workspace_bounds
     cell = (torch.tensor(hi) - torch.tensor(lo)) / 16
     assert ((xyz - target.xyz).abs() < cell).all()
+
+
+def test_one_view_is_refused_at_build_and_at_lift_since_it_places_no_depth() -> None:
+    """One view's heatmap is the same at every depth along a ray: the lift must not pick one."""
+    one = tiny_model_config(views=("front",))
+    with pytest.raises(ConfigError, match=r"model.views=\['front'\] and no model.virtual_views"):
+        build_heatmap_se3(HeatmapSE3Config.tiny(), BuildContext(model=one))
+    with pytest.raises(ConfigError, match=r"model.virtual_views.views=\['top'\]"):
+        build_heatmap_se3(HeatmapSE3Config.tiny(), BuildContext(model=tiny_model_config(
+            virtual_views=VirtualViewsConfig(views=("top",)))))  # fmt: skip
+    build_heatmap_se3(HeatmapSE3Config.tiny(), BuildContext(model=tiny_model_config(
+        views=("front",), virtual_views=VirtualViewsConfig())))  # one camera's cloud in three views  # fmt: skip
+    obs, _ = tiny_batch(B=1, V=1, H=32, seed=0)
+    with pytest.raises(ObservationError, match="1 view"):
+        _head().lift(torch.zeros(1, 1, 32, 32), obs)
 
 
 def test_losses_skip_unseen_views_and_decode_uses_bin_centres() -> None:

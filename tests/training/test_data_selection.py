@@ -31,13 +31,18 @@ def test_views_are_selected_by_name_in_order(data):
     assert torch.equal(picked["proprio"], full["proprio"])
 
 
-def test_a_single_view_entry_trains_on_that_view(tmp_path, data):
+def test_a_single_camera_entry_trains_on_that_camera_through_virtual_views(tmp_path, data):
+    """One camera's cloud rendered into the virtual views trains, and evaluation renders that
+    camera; one camera seen directly is refused before training: the head triangulates views."""
     cat = toy_catalog(tmp_path)
-    resolved = cat.resolve("toy", sets=["model.views=[b]", "train.steps=1", "train.warmup_steps=0"])
+    sets = ["model.views=[b]", "train.steps=1", "train.warmup_steps=0"]
+    resolved = cat.resolve("toy", sets=[*sets, "model.virtual_views={stages: 1}"])
     result = train(cat, resolved, data_dir=data, runs_dir=tmp_path / "runs", progress=False,
                    tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")  # fmt: skip
     assert result.steps == 1
     assert camera_rig_of(result.checkpoint)["views"] == ("b",)  # what evaluation renders
+    with pytest.raises(ConfigError, match=r"model.views=\['b'\] and no model.virtual_views: .* at least 2 views"):
+        train(cat, cat.resolve("toy", sets=sets), data_dir=data, runs_dir=tmp_path / "runs2", progress=False)
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,7 @@ from jaxtyping import Bool, Float
 from torch import Tensor, nn
 
 from spatialactor_core.build import BuildContext
+from spatialactor_core.errors import ConfigError, ObservationError
 from spatialactor_core.geometry import pixel_grid
 from spatialactor_core.interfaces import Action, ActionHead, ActionTarget, HeadOutput, Observation
 from spatialactor_core.rotation import bins_to_euler, euler_to_quat
@@ -69,7 +70,10 @@ class HeatmapSE3Head(ActionHead):
 
     Rotation, gripper and collision: per view, the features sampled at the point's projection and
     the globally max-pooled features go through a shared layer; max and mean over views feed the
-    MLP, so one head serves any number of views (single-view ablation, camera dropout).
+    MLP, so one head serves any number of views. The translation needs two: a point is placed by
+    triangulating the views' heatmaps, and one view's heatmap is the same at every depth along a
+    ray (a single camera goes through RVT-2's virtual views of its point cloud instead,
+    ``model.virtual_views``).
 
     Args:
         width: token width ``D``.
@@ -143,8 +147,17 @@ class HeatmapSE3Head(ActionHead):
         return sampled * in_front.to(sampled.dtype)  # (B, V, D); zero behind the camera
 
     def lift(self, heat: Float[Tensor, "B V H W"], obs: Observation) -> Float[Tensor, "B 3"]:
-        """Argmax over a (coarse-to-fine) 3D grid of the summed per-view heatmap log-probabilities."""
-        b = heat.shape[0]
+        """Argmax over a (coarse-to-fine) 3D grid of the summed per-view heatmap log-probabilities.
+
+        Raises:
+            ObservationError: fewer than two views (nothing places the point along the one ray).
+        """
+        b, v = heat.shape[:2]
+        if v < 2:
+            raise ObservationError(
+                f"head.heatmap_se3: {v} view(s); the 3D point is triangulated from at least 2 views' heatmaps "
+                "(one view's heatmap says nothing about the depth along its ray)"
+            )
         logp = heat.flatten(2).log_softmax(dim=-1).view_as(heat)  # (B, V, H, W)
         centre = ((self.lo + self.hi) / 2).expand(b, 3)  # (B, 3)
         half = ((self.hi - self.lo) / 2).expand(b, 3)  # (B, 3)
@@ -163,8 +176,8 @@ class HeatmapSE3Head(ActionHead):
         A view that does not see a point (behind the camera or outside the image) says nothing
         about it: a penalty would let a view that cannot see the target (the wrist camera once the
         object is grasped) push the lift towards the points it does see, and a neutral value would
-        favour points that few views see. Points seen by fewer than ``min(2, V)`` views cannot be
-        triangulated and score ``-inf``.
+        favour points that few views see. Points seen by fewer than 2 views cannot be triangulated
+        and score ``-inf``.
         """
         b, v = logp.shape[:2]
         uv, _, in_front = obs.project(repeat(pts, "b n c -> b v n c", v=v))
@@ -175,7 +188,7 @@ class HeatmapSE3Head(ActionHead):
         seen = _in_frame(uv, in_front, obs.image_size)  # (B, V, N)
         count = seen.sum(dim=1)  # (B, N)
         mean = torch.where(seen, val, torch.zeros_like(val)).sum(dim=1) / count.clamp_min(1)
-        return torch.where(count >= min(2, v), mean, torch.full_like(mean, -math.inf))  # (B, N)
+        return torch.where(count >= 2, mean, torch.full_like(mean, -math.inf))  # (B, N)
 
     def loss(self, out: HeadOutput, target: ActionTarget, obs: Observation) -> dict[str, Float[Tensor, ""]]:
         """Heatmap CE against a Gaussian at the target's projection (views that miss it are skipped),
@@ -213,6 +226,24 @@ class HeatmapSE3Head(ActionHead):
 
 
 def build_heatmap_se3(cfg: HeatmapSE3Config, ctx: BuildContext) -> HeatmapSE3Head:
-    """Build ``head.heatmap_se3`` over ``model.workspace_bounds``."""
+    """Build ``head.heatmap_se3`` over ``model.workspace_bounds``.
+
+    Raises:
+        ConfigError: the head would see one view (it triangulates at least two): one camera without
+            virtual views, or one virtual view.
+    """
     m = ctx.model
+    vv = m.virtual_views
+    if vv is None and len(m.views) < 2:
+        raise ConfigError(
+            f"head.heatmap_se3 with model.views={list(m.views)} and no model.virtual_views: the head places the "
+            "point by triangulating the heatmaps of at least 2 views, and one camera's heatmap is the same at every "
+            "depth along its ray. Name more cameras, or set model.virtual_views to render this camera's point cloud "
+            "into RVT-2's orthographic views (as the paper's single-view setting does)"
+        )
+    if vv is not None and len(vv.views) < 2:
+        raise ConfigError(
+            f"head.heatmap_se3 with model.virtual_views.views={list(vv.views)}: the head places the point by "
+            "triangulating the heatmaps of at least 2 views; name at least two of top, front and side"
+        )
     return HeatmapSE3Head(m.width, m.token_stride, m.workspace_bounds, cfg)
