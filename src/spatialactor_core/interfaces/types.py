@@ -65,7 +65,8 @@ class Observation:
         )
 
     def select_views(self, views: list[int]) -> Observation:
-        """Keep only the given camera indices (e.g. ``[0]`` for the single-view ablation)."""
+        """Keep only the given camera indices (e.g. ``[0]``: the front camera alone, whose cloud the
+        virtual views then render; the heatmap head needs two views or more)."""
         idx = torch.as_tensor(views, dtype=torch.long, device=self.rgb.device)
         per_view = ("rgb", "depth", "intrinsics", "cam_to_world", "orthographic", "points")
         return replace(
