@@ -1,8 +1,10 @@
 """The seed layout: every seed the project draws, from one place, disjoint by construction.
 
 * **Demonstrations** (``spatialactor demos``): demo ``slot`` of ``variation`` tries the seeds
-  ``seed0 + 100_000 * variation + 1_000 * slot + attempt`` (:func:`demo_seeds`). Training sets use
-  ``seed0 = 0``; held-out sets (keyframe errors) use :data:`HELDOUT_SEED0`.
+  ``seed0 + 100_000 * variation + 1_000 * slot + attempt`` (:func:`demo_seeds`) for its first 100
+  slots; slot ``100 * b + i`` (a set of more than 100 demos per variation, the data-scaling table's
+  320 of a one-variation task) adds ``100_000_000 * b`` to slot ``i``'s seeds, above every other
+  range. Training sets use ``seed0 = 0``; held-out sets (keyframe errors) use :data:`HELDOUT_SEED0`.
 * **Evaluation episodes**: episode ``e`` of evaluation seed ``s`` resets with
   ``10_000_000 + 100_000 * s + e`` (:func:`episode_seed`), above every training demo's seed.
 * **Held-out demonstrations** start at ``20_000_000``, above the evaluation episodes too.
@@ -17,6 +19,8 @@
 from __future__ import annotations
 
 __all__ = [
+    "DEMO_BLOCKS",
+    "DEMO_BLOCK_STRIDE",
     "DEMO_SLOT_STRIDE",
     "DEMO_VARIATION_STRIDE",
     "EVAL_SEED_BASE",
@@ -32,6 +36,8 @@ __all__ = [
 
 DEMO_VARIATION_STRIDE = 100_000
 DEMO_SLOT_STRIDE = 1_000
+DEMO_BLOCK_STRIDE = 100_000_000  # slots 100 * b .. 100 * b + 99 of every variation, b >= 1
+DEMO_BLOCKS = 20  # up to 2000 demos per variation, every seed below 2**31
 EVAL_SEED_BASE = 10_000_000
 EVAL_SEED_STRIDE = 100_000  # per evaluation seed: room for 100_000 episodes
 HELDOUT_SEED0 = 20_000_000
@@ -45,13 +51,18 @@ def demo_seed(seed0: int, variation: int, slot: int, attempt: int = 0) -> int:
     """The seed of ``attempt`` at demo ``slot`` of ``variation`` in a set that starts at ``seed0``.
 
     Raises:
-        ValueError: ``attempt`` would reach the next slot's seeds, or ``slot`` the next variation's.
+        ValueError: ``attempt`` would reach the next slot's seeds, ``variation`` the evaluation
+            episodes', or ``slot`` is past the last block.
     """
+    slots = DEMO_VARIATION_STRIDE // DEMO_SLOT_STRIDE
     if not 0 <= attempt < DEMO_SLOT_STRIDE:
         raise ValueError(f"attempt={attempt} is outside the seed stride {DEMO_SLOT_STRIDE} of a demo slot")
-    if not 0 <= slot < DEMO_VARIATION_STRIDE // DEMO_SLOT_STRIDE:
-        raise ValueError(f"slot={slot} is outside the {DEMO_VARIATION_STRIDE // DEMO_SLOT_STRIDE} slots of a variation")
-    return seed0 + DEMO_VARIATION_STRIDE * variation + DEMO_SLOT_STRIDE * slot + attempt
+    if not 0 <= variation < EVAL_SEED_BASE // DEMO_VARIATION_STRIDE:
+        raise ValueError(f"variation={variation} is outside the {EVAL_SEED_BASE // DEMO_VARIATION_STRIDE} variations of a set")
+    if not 0 <= slot < slots * DEMO_BLOCKS:
+        raise ValueError(f"slot={slot} is outside the {slots * DEMO_BLOCKS} demo slots of a variation")
+    block, slot = divmod(slot, slots)
+    return seed0 + DEMO_BLOCK_STRIDE * block + DEMO_VARIATION_STRIDE * variation + DEMO_SLOT_STRIDE * slot + attempt
 
 
 def demo_seeds(seed0: int, variation: int, slot: int, max_attempts: int) -> list[int]:

@@ -4,7 +4,7 @@
 successful demos for every variation of every task of the suite. Work is split into units
 ``(task, variation, slot)``; each unit tries the deterministic seeds
 :func:`~spatialactor_core.seeds.demo_seeds` (``seed0 + 100_000 * variation + 1_000 * slot + j``,
-``j = 0, 1, ...``, at most ``max_attempts``) until one attempt succeeds. Only successful demos are kept; failed attempts are recorded under
+``j = 0, 1, ...``, at most ``max_attempts``; slots past 100 in blocks above, :mod:`~spatialactor_core.seeds`) until one attempt succeeds. Only successful demos are kept; failed attempts are recorded under
 ``failures/`` and counted. Units run in ``workers`` spawned processes (one env per task and
 process, the renderer warmed once per process). The run is resumable: finished units and
 recorded failed attempts are skipped (layout and atomicity: :mod:`.episode_store`).
