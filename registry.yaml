@@ -124,7 +124,9 @@ tables:
     set: [data.suite=core]  # the rows and their pre-training runs
     row_set: [data.demos_per_task=10, eval.suite=fewshot_novel]  # the fine-tuning runs only
     paper_numbers: {rvt2-baseline-fewshot: [46.9], spatialactor-fewshot: [79.2]}
-  depth_expert:
+  # The SGM's frozen expert: named sgm_expert, since benchmarks/results/depth_expert.md is the
+  # experts' offline benchmark (benchmarks/depth_expert.py)
+  sgm_expert:
     # The expert is there for noisy depth (SGM): both levels, each trained under its noise as the
     # ablation table's runs (which this table's spatialactor rows are).
     paper: "none (project ablation: Depth-Anything-V2 vs ZoeDepth)"

@@ -5,7 +5,7 @@
 # other holds: `reproduce --worker`; logs in RUNS/logs/seed<S>-worker<W>.log) and every table written from
 # the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
 # finished runs and evaluations; "interim" until the last seed). After the first seed come the
-# paper's other tables (backbone, view, data_scaling, fewshot, depth_expert) from training seed 0
+# paper's other tables (backbone, view, data_scaling, fewshot, sgm_expert) from training seed 0
 # alone, so that every ablation has run once before any is replicated. Every step resumes: re-run after a
 # kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
 # tables is about 20 runs and 26 evaluations of 30 episodes: at ~25 min per run (Intel Xeon) ~4 hours
@@ -51,7 +51,7 @@ RECORDS=${RECORDS:-$RESULTS/runs/cpu}
 TABLES=${TABLES:-ablation noise_clean_trained views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 # the paper's other tables, run once after the first seed (run_once_tables, below)
-ONCE_TABLES=${ONCE_TABLES:-backbone view depth_expert}
+ONCE_TABLES=${ONCE_TABLES:-backbone view sgm_expert}
 ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS:-data_scaling fewshot}
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
@@ -115,7 +115,7 @@ run_seed() {
 
 # the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
 # that every ablation of the paper has run in simulation: 1 new run each for backbone (DINO) and view
-# (the front camera alone, on virtual views with two stages), 2 for depth_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny
+# (the front camera alone, on virtual views with two stages), 2 for sgm_expert (ZoeDepth instead of Depth-Anything-V2, clean and heavy; its tiny
 # expert is pre-trained the same way first unless committed: benchmarks/results/depth_expert.md
 # compares the two offline), 4 for data_scaling (16 to 320 demos per task) and 2 pre-training runs
 # on the core suite and 2 fine-tuning runs for fewshot. ONCE_TABLES train on the demos above and
@@ -124,7 +124,7 @@ run_seed() {
 # machine trains before it generates demos that only later runs need.
 run_once_tables() {
   local table
-  if [[ " $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS " == *" depth_expert "* ]]; then
+  if [[ " $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS " == *" sgm_expert "* ]]; then
     pretrain_expert zoedepth spatialactor-zoedepth-tiny
   fi
   for table in $ONCE_TABLES; do  # no demos to generate unless DATA lacks the set above
