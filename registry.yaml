@@ -42,7 +42,7 @@ presets:
     base: tiny
     kinds:
       depth_anything_v2: {variant: tiny, weights: {name: spatialactor-expert-tiny}}
-      # the depth_expert table's other expert, pre-trained the same way
+      # the sgm_expert table's other expert, pre-trained the same way
       # (`spatialactor pretrain-expert --kind zoedepth ... --out DIR/spatialactor-zoedepth-tiny`)
       zoedepth: {variant: tiny, weights: {name: spatialactor-zoedepth-tiny}}
 
