@@ -114,6 +114,24 @@ class RunRecords:
         """The recorded held-out keyframe errors (``heldout``: the held-out demos' recipe), or None."""
         return self._load(self._path(run, f"offline-{noise}-r{heldout[:8]}"), weights)
 
+    def recipes(self, run_prefix: str) -> list[str]:
+        """The training-demo recipes (their first 8 characters) under which the run ``<entry>-<config
+        hash>`` is recorded."""
+        return sorted(d.name.rsplit("-r", 1)[1] for d in Path(self.root).glob(f"{run_prefix}-r*") if d.is_dir())
+
+    def load_on_any_demos(
+        self, run_prefix: str, noise: str, eval_hash: str, weights: dict[str, str]
+    ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+        """The recorded evaluation of ``<entry>-<config hash>`` at ``noise`` under whichever training
+        demos it was recorded on, and that record's held-out keyframe errors at ``noise`` (on any
+        held-out demos), each None when missing: what a machine without the demos can tell."""
+        for recipe in self.recipes(run_prefix):
+            run = f"{run_prefix}-r{recipe}"
+            if (found := self.load_eval(run, noise, eval_hash, weights)) is not None:
+                heldout = sorted(p.stem.rsplit("-r", 1)[1] for p in (Path(self.root) / run).glob(f"offline-{noise}-r*.json"))
+                return found, self.load_offline(run, noise, heldout[-1], weights) if heldout else None
+        return None, None
+
     def save_eval(self, run: str, noise: str, eval_hash: str, results: Path, provenance: dict[str, Any]) -> Path:
         """Record an evaluation from its ``results.json`` (atomically)."""
         payload = {**json.loads(Path(results).read_text()), "provenance": _stamped(provenance)}
@@ -203,7 +221,7 @@ class RunRecords:
         sentence naming them and, where their listing was saved, how this machine's demos differ
         (episodes only there or only here, keyframe counts, generation fields). None otherwise."""
         root = Path(self.root)
-        others = sorted(d.name.rsplit("-r", 1)[1] for d in root.glob(f"{run_prefix}-r*") if d.is_dir())
+        others = self.recipes(run_prefix)
         if not others or recipe[:8] in others:
             return None
         here = {(t, n): k for t, n, k in listing["episodes"]}

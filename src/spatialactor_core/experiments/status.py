@@ -18,7 +18,6 @@ import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from ..catalog import Catalog
 from ..checkpoints import latest_checkpoint
@@ -66,21 +65,6 @@ def _checkpoint_step(runs_dir: Path | None, run: str) -> int | None:
     return max(steps, default=None)
 
 
-def _recorded(
-    book: RunRecords | None, run: str, noise: str, eval_hash: str, weights: dict[str, str]
-) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
-    """The evaluation and held-out record of ``run`` at ``noise``, on whichever training demos."""
-    if book is None:
-        return None, None
-    for recorded in sorted(Path(book.root).glob(f"{run}-r*")):
-        if (found := book.load_eval(recorded.name, noise, eval_hash, weights)) is not None:
-            offline = None
-            for path in sorted(recorded.glob(f"offline-{noise}-r*.json")):
-                offline = book.load_offline(recorded.name, noise, path.stem.rsplit("-r", 1)[1], weights)
-            return found, offline
-    return None, None
-
-
 def table_status(
     catalog: Catalog,
     table: str,
@@ -101,7 +85,7 @@ def table_status(
         weights = weights_digests(catalog, resolved.config.pipeline.model_dump(mode="json")) if book else {}
         step = _checkpoint_step(runs_dir, run)
         for noise in (job.noise,) if job.noise is not None else spec.eval_noise:
-            found, offline = _recorded(book, run, noise, resolved.eval_hash, weights)
+            found, offline = (None, None) if book is None else book.load_on_any_demos(run, noise, resolved.eval_hash, weights)
             summary = (found or {}).get("summary", {})
             cost = (found or {}).get("provenance", {}).get("train_seconds")
             out.append(EvalStatus(
