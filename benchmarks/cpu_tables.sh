@@ -50,9 +50,10 @@ RECORDS=${RECORDS:-$RESULTS/runs/cpu}
 # seeds of the others
 TABLES=${TABLES:-ablation noise_clean_trained views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
-# the paper's other tables, run once after the first seed (run_once_tables, below)
-ONCE_TABLES=${ONCE_TABLES:-backbone view sgm_expert}
-ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS:-data_scaling fewshot}
+# the paper's other tables, run once after the first seed (run_once_tables, below); set empty
+# (ONCE_TABLES_OWN_DEMOS="") to skip them
+ONCE_TABLES=${ONCE_TABLES-backbone view sgm_expert}
+ONCE_TABLES_OWN_DEMOS=${ONCE_TABLES_OWN_DEMOS-data_scaling fewshot}
 export SPATIALACTOR_WEIGHTS=$WEIGHTS
 # one thread per process (torch and Mesa's llvmpipe): two processes share the two cores
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1

@@ -6,7 +6,8 @@
   320 of a one-variation task) adds ``100_000_000 * b`` to slot ``i``'s seeds, above every other
   range. Training sets use ``seed0 = 0``; held-out sets (keyframe errors) use :data:`HELDOUT_SEED0`.
 * **Evaluation episodes**: episode ``e`` of evaluation seed ``s`` resets with
-  ``10_000_000 + 100_000 * s + e`` (:func:`episode_seed`), above every training demo's seed.
+  ``10_000_000 + 100_000 * s + e`` (:func:`episode_seed`), above every training demo's seed of
+  the first 100 slots (and below the blocks of the later ones).
 * **Held-out demonstrations** start at ``20_000_000``, above the evaluation episodes too.
 * **Depth-expert pre-training scenes** are training-demo seeds (:func:`expert_scene_seed`), so they
   never show an evaluation scene.
