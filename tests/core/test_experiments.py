@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from spatialactor_core import Catalog, ConfigError, RegistryError
+from spatialactor_core import Catalog, ConfigError, RegistryError, WeightsError
 from spatialactor_core.experiments import RowResult, aggregate_rows, parse_shard, plan_jobs
 
 REGISTRY = """
@@ -501,15 +501,19 @@ def test_a_value_of_one_training_seed_is_shown_without_a_spread():
     assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))
 
 
-def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path):
+def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path, monkeypatch):
     """`reproduce --status` reads the records (on any training demos) and the runs directory's
     checkpoints: one evaluation recorded, one run part-trained, the rest to train; nothing is
-    written and no lock is taken."""
+    written and no lock is taken. Without the pretrained weights the records were made with, no
+    record can match: every evaluation says so instead of showing "to train"."""
     from spatialactor_core.checkpoints.training import CONFIG_FILE, LATEST_FILE, OPTIMIZER_FILE, STATE_FILE, WEIGHTS_FILE
     from spatialactor_core.experiments import format_status, table_status
     from spatialactor_core.experiments.records import RunRecords, weights_digests
     from spatialactor_core.experiments.locks import run_lock
 
+    (tmp_path / "weights" / "my-expert").mkdir(parents=True)  # the seeded scale's pretrained expert
+    (tmp_path / "weights" / "my-expert" / "model.safetensors").write_bytes(b"expert")
+    monkeypatch.setenv("SPATIALACTOR_WEIGHTS", str(tmp_path / "weights"))
     jobs, _, _ = plan_jobs(table_catalog, "tm", "seeded", seeds=[3])
     done, training = jobs[0].resolved, jobs[1].resolved
     results = tmp_path / "results.json"
@@ -537,3 +541,12 @@ def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lo
     assert sorted(p for p in tmp_path.rglob("*")) == before  # nothing written, no lock file made
     with run_lock(tmp_path / "runs", f"{training.name}-{training.hash}", wait=False) as held:
         assert held
+
+    monkeypatch.delenv("SPATIALACTOR_WEIGHTS")
+    states = table_status(table_catalog, "tm", "seeded", seeds=[3], records=tmp_path / "records", runs_dir=tmp_path / "runs")
+    assert [s.state for s in states] == [("to train" if j.row == "no-sgm" else "pretrained weights not found") for j in jobs]
+    text = format_status("tm", "seeded", states)
+    assert "Not matched against the records: weights 'my-expert' not found locally" in text
+    assert "of which 2 to train from the start and 0 part-trained here; 2 not known" in text
+    with pytest.raises(WeightsError, match="'my-expert' must be found here"):
+        weights_digests(table_catalog, done.config.pipeline.model_dump(mode="json"))

@@ -49,7 +49,13 @@ timings and differ from machine to machine for the same weights)."""
 
 def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
     """``{weights name: sha256 over its weight files}`` of every ``weights`` reference in a pipeline
-    config dump that resolves to a local directory (random-init components have none)."""
+    config dump (random-init components have none).
+
+    Raises:
+        WeightsError: a reference resolves to no local directory. A record matches only the weights
+            it was made with, so a digest left out would match a record of a random-init run (or no
+            record at all) without a word; building the policy would fail on the same reference.
+    """
     from ..config.base import WeightsRef
     from ..errors import WeightsError
 
@@ -72,8 +78,10 @@ def weights_digests(catalog: Any, pipeline: dict[str, Any]) -> dict[str, str]:
     for name, ref in sorted(refs.items()):
         try:
             root = Path(catalog.resolve_weights(ref))
-        except WeightsError:
-            continue
+        except WeightsError as e:
+            raise WeightsError(f"{e}: the run records are matched by the digests of the pretrained weights "
+                               f"they were made with, so {ref.name!r} must be found here (its `path`, or a "
+                               "directory named after it under SPATIALACTOR_WEIGHTS)") from None  # fmt: skip
         digest = hashlib.sha256()
         for f in sorted(p for p in root.iterdir() if p.is_file() and p.name.endswith(WEIGHT_FILES)):
             digest.update(f.name.encode())

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..catalog import Catalog
 from ..checkpoints import latest_checkpoint
+from ..errors import WeightsError
 from .jobs import plan_jobs
 from .records import RunRecords, weights_digests
 
@@ -42,9 +43,12 @@ class EvalStatus:
     trans_cm: float | None = None  # recorded held-out translation error
     step: int | None = None  # the newest checkpoint in the runs directory, if any
     train_seconds: float | None = None  # recorded training cost (records made since it is kept)
+    weights_missing: str | None = None  # why its pretrained weights were not found: no record can match
 
     @property
     def state(self) -> str:
+        if self.weights_missing is not None:
+            return "pretrained weights not found"
         if self.recorded:
             return "recorded"
         if self.step is None:
@@ -82,10 +86,16 @@ def table_status(
     for job in jobs:
         resolved = job.resolved
         run = f"{resolved.name}-{resolved.hash}"
-        weights = weights_digests(catalog, resolved.config.pipeline.model_dump(mode="json")) if book else {}
+        missing = None
+        try:
+            weights = weights_digests(catalog, resolved.config.pipeline.model_dump(mode="json")) if book else {}
+        except WeightsError as e:
+            weights, missing = {}, str(e)
         step = _checkpoint_step(runs_dir, run)
         for noise in (job.noise,) if job.noise is not None else spec.eval_noise:
-            found, offline = (None, None) if book is None else book.load_on_any_demos(run, noise, resolved.eval_hash, weights)
+            found, offline = (None, None)
+            if book is not None and missing is None:
+                found, offline = book.load_on_any_demos(run, noise, resolved.eval_hash, weights)
             summary = (found or {}).get("summary", {})
             cost = (found or {}).get("provenance", {}).get("train_seconds")
             out.append(EvalStatus(
@@ -93,6 +103,7 @@ def table_status(
                 success=summary.get("mean"), episodes=summary.get("episodes"),
                 trans_cm=None if offline is None else offline.get("trans_cm"), step=step,
                 train_seconds=cost or None,  # 0: a run that was only evaluated here
+                weights_missing=missing,
             ))  # fmt: skip
     return out
 
@@ -111,14 +122,18 @@ def format_status(table: str, scale: str, states: Sequence[EvalStatus]) -> str:
     runs: dict[str, list[EvalStatus]] = {}
     for s in states:
         runs.setdefault(s.run, []).append(s)
-    to_train = [r for r, ss in runs.items() if not all(s.recorded for s in ss) and ss[0].step is None]
-    resumable = {r: ss[0].step for r, ss in runs.items()
-                 if not all(s.recorded for s in ss) and ss[0].step is not None and ss[0].step < ss[0].steps}  # fmt: skip
+    unknown = [r for r, ss in runs.items() if ss[0].weights_missing is not None]
+    open_runs = {r: ss for r, ss in runs.items() if r not in unknown and not all(s.recorded for s in ss)}
+    to_train = [r for r, ss in open_runs.items() if ss[0].step is None]
+    resumable = {r: ss[0].step for r, ss in open_runs.items() if ss[0].step is not None and ss[0].step < ss[0].steps}
     recorded = sum(s.recorded for s in states)
     lines += ["", f"{recorded} of {len(states)} evaluations recorded; {len(runs)} runs, of which "
               f"{len(to_train)} to train from the start and {len(resumable)} part-trained here"
               + (f" (newest checkpoints at steps {', '.join(str(v) for v in resumable.values())})" if resumable else "")
+              + (f"; {len(unknown)} not known, their pretrained weights not being found" if unknown else "")
               + "."]  # fmt: skip
+    for why in dict.fromkeys(s.weights_missing for s in states if s.weights_missing):
+        lines.append(f"Not matched against the records: {why}.")
     costs = {s.run: s.train_seconds for s in states if s.train_seconds}
     if costs:
         hours = sum(costs.values()) / 3600
