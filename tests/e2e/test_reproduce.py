@@ -88,6 +88,8 @@ def test_reproduce_in_a_shard_and_a_worker_then_the_table(tmp_path, capsys):
     keys = ("success", "per_seed", "episodes", "offline")
     first = json.loads((tmp_path / "results" / "e2e.json").read_text())
     assert [{k: r[k] for k in keys} for r in again["rows"]] == [{k: r[k] for k in keys} for r in first["rows"]]
+    # the runs too, relative to the table's directory (the absolute paths a campaign passed were this machine's)
+    assert sorted(again["rows"][0]["run_dirs"]) == sorted(f"../records/{n}" for n in names)
     sources = again["records"].pop("sources")
     assert again["records"] == {"dir": "../records", "evaluations": 4, "reused": 4}  # from the table's directory
     assert len(sources) == 1 and " on " in sources[0]  # one commit, one machine

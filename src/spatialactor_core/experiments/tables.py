@@ -116,7 +116,7 @@ def reproduce_table(
         "table": table, "paper_table": spec.paper, "scale": scale, "command": command,
         "machine": machine(), "spread": spread, "training_noise": trained,
         "scale_settings": scale_spec.model_dump(mode="json", exclude_unset=True),
-        "rows": [asdict(r) for r in rows], "paper_numbers": spec.paper_numbers,
+        "rows": [_relative_run_dirs(asdict(r), results_dir) for r in rows], "paper_numbers": spec.paper_numbers,
     }  # fmt: skip
     shown = f"`{command}`"
     if scale_spec.script:
@@ -163,6 +163,15 @@ def reproduce_table(
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
     plot_rows(rows, noises, results_dir / f"{table}.png", title=f"{table} ({scale})", reference_cm=reference_cm)
     return results_dir / f"{table}.md"
+
+
+def _relative_run_dirs(row: dict[str, Any], results_dir: Path) -> dict[str, Any]:
+    """``row`` with its run directories relative to the table's directory, as its records are laid
+    out in a checkout on any machine (a campaign that passes absolute paths wrote this machine's)."""
+    def shown(path: str | None) -> str | None:
+        return None if path is None else Path(os.path.relpath(Path(path).resolve(), Path(results_dir).resolve())).as_posix()
+
+    return {**row, "run_dir": shown(row["run_dir"]), "run_dirs": [shown(p) for p in row["run_dirs"]]}
 
 
 def _task_mean_reference(resolved: Resolved, data_dir: Path, heldout_dir: Path) -> dict[str, Any]:
