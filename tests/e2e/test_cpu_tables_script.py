@@ -1,0 +1,96 @@
+"""The order of `benchmarks/cpu_tables.sh`, run with a stand-in `spatialactor` that logs its calls.
+
+The campaign is days of CPU over many machines; what its script runs when, which calls may overlap
+and which must not (two writers of one demo set) is checked here in seconds: the stand-in records
+each call's start and end and sleeps where the real command would train.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+STAND_IN = r"""#!/usr/bin/env bash
+# logs "<start|end> <pid> <args>"; the first worker to take the view table's run "trains" (sleeps)
+log="$STUB_LOG"
+echo "start $$ $*" >> "$log"
+if [[ " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
+  echo "trains $$ view" >> "$log"
+  sleep 3
+fi
+if [[ " $* " == *" --demos-only "* && " $* " == *" --workers 1 "* ]]; then sleep 0.3; fi
+echo "end $$ $*" >> "$log"
+"""
+
+
+def _campaign(tmp_path: Path, *script_args: str, **env: str) -> list[tuple[str, str, str]]:
+    """Run a copy of the script in ``tmp_path`` against the stand-in; its calls as ``(event, pid, args)``
+    in order."""
+    (tmp_path / "benchmarks").mkdir(parents=True)
+    shutil.copy(ROOT / "benchmarks" / "cpu_tables.sh", tmp_path / "benchmarks" / "cpu_tables.sh")
+    stub = tmp_path / ".venv" / "bin" / "spatialactor"
+    stub.parent.mkdir(parents=True)
+    stub.write_text(STAND_IN)
+    stub.chmod(stub.stat().st_mode | stat.S_IEXEC)
+    for expert in ("spatialactor-expert-tiny", "spatialactor-zoedepth-tiny"):  # committed: not pre-trained again
+        (tmp_path / "weights" / expert).mkdir(parents=True)
+        (tmp_path / "weights" / expert / "model.safetensors").write_bytes(b"w")
+    log = tmp_path / "calls.log"
+    full = {**os.environ, "STUB_LOG": str(log), "STUB_DIR": str(tmp_path), "WEIGHTS": str(tmp_path / "weights"),
+            "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results"), **env}  # fmt: skip
+    subprocess.run(["bash", str(tmp_path / "benchmarks" / "cpu_tables.sh"), *script_args], cwd=tmp_path, env=full, check=True,
+                   timeout=120, capture_output=True)  # fmt: skip
+    return [tuple(line.split(" ", 2)) for line in log.read_text().splitlines()]  # type: ignore[misc]
+
+
+def _span(calls: list[tuple[str, str, str]], match: str) -> list[tuple[int, int]]:
+    """(start index, end index) of every call whose arguments contain ``match``."""
+    starts = {pid: i for i, (event, pid, args) in enumerate(calls) if event == "start" and match in args}
+    return sorted((i, next(j for j, c in enumerate(calls) if c[0] == "end" and c[1] == pid)) for pid, i in starts.items())
+
+
+@pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
+def test_one_seed_then_the_once_tables_whose_demos_are_made_beside_the_last_run(tmp_path):
+    calls = _campaign(tmp_path, TABLES="ablation", SEEDS="0 1")
+    args = [a for e, _, a in calls if e == "start"]
+    tables = [a.split()[1] for a in args]
+    # the shared demos first; seed 0's workers, then its table; the once tables; seed 1, then both seeds' table
+    assert tables[0] == "ablation" and args[0].endswith("--demos-only")
+    seed0_table = args.index(next(a for a in args if "--results" in a and a.endswith("--seeds 0")))
+    assert tables[seed0_table] == "ablation" and all("--seeds 0 --worker" in a for a in args[1:seed0_table])
+    first_seed1 = next(i for i, a in enumerate(args) if "--seeds 1 --worker" in a)
+    assert set(tables[seed0_table + 1 : first_seed1]) == {"backbone", "view", "sgm_expert", "data_scaling", "fewshot"}
+    assert set(tables[first_seed1:]) == {"ablation"} and args[-1].endswith("--seeds 0 1") and "--results" in args[-1]
+
+    # the own-demos tables' demos: one process, begun while the view run still trains, never two at once
+    (trainer,) = [pid for event, pid, _ in calls if event == "trains"]  # the other worker found the run held
+    trained = [(s, e) for s, e in _span(calls, "reproduce view --scale cpu --data-root") if calls[s][1] == trainer]
+    generations = _span(calls, "--workers 1 --demos-only")
+    assert len(trained) == 1 and generations
+    assert any(s < trained[0][1] for s, _ in generations)  # beside the training, not after it
+    for (_, end), (start, _) in zip(generations, generations[1:]):
+        assert end < start  # under the lock: one writer at a time
+    assert {a.split()[1] for e, _, a in calls if e == "start" and "--workers 1 --demos-only" in a} == {
+        "data_scaling", "fewshot"}  # fmt: skip
+    # every demo set complete before the own-demos tables' workers start
+    own_runs = _span(calls, "--seeds 0 --worker --records")
+    own_runs = [(s, e) for s, e in own_runs if calls[s][2].split()[1] in ("data_scaling", "fewshot")]
+    last_generation = max(e for s, e in _span(calls, "--demos-only") if calls[s][2].split()[1] in ("data_scaling", "fewshot"))
+    assert own_runs and min(s for s, _ in own_runs) > last_generation
+
+
+def test_empty_once_tables_are_skipped_and_status_only_reads(tmp_path):
+    calls = _campaign(tmp_path / "a", TABLES="ablation", SEEDS="0", ONCE_TABLES="", ONCE_TABLES_OWN_DEMOS="")
+    assert {a.split()[1] for e, _, a in calls if e == "start"} == {"ablation"}
+
+    calls = [a for e, _, a in _campaign(tmp_path / "b", "--status", TABLES="ablation noise", SEEDS="0 1") if e == "start"]
+    assert [a.split()[1] for a in calls] == ["ablation", "noise", "backbone", "view", "sgm_expert", "data_scaling", "fewshot"]
+    assert all("--status" in a for a in calls)  # nothing generated or trained
+    assert all("--seeds 0 1" in a for a in calls[:2]) and all(a.endswith("--seeds 0") for a in calls[2:])
