@@ -208,3 +208,41 @@ def test_a_path_mplib_cannot_time_is_a_failed_plan_not_a_crash():
     planner.solver.planner.plan_screw = other
     with pytest.raises(RuntimeError, match="something else"):  # other errors are not swallowed
         planner.plan_screw(pose, qpos)
+
+
+def test_a_seed_whose_scene_cannot_be_placed_is_a_failed_seed_not_a_crash(tmp_path, monkeypatch):
+    """A scene with no collision-free placement for its seed (PlaceColorSphere's narrow region did
+    it to one seed of a 320-per-task set, and the whole generation stopped) counts as that seed
+    failing, as an unsolved one does: the unit records it and takes its next seed."""
+    import spatialactor_core.sim.demos as demos
+    from spatialactor_core.seeds import demo_seeds
+    from spatialactor_core.sim import episode_store as store
+    from spatialactor_core.sim import placement
+
+    real_sample, real_create = placement.PlacementSampler.sample, demos.DemoEnv.create.__func__
+    armed = {"on": False}
+
+    def first_scene_fails(self, radius, min_gap=0.0):
+        if armed["on"]:  # the first scene after the env's warm-up reset
+            armed["on"] = False
+            raise placement.PlacementError("no free spot (injected)")
+        return real_sample(self, radius, min_gap)
+
+    def create(cls, *args, **kwargs):
+        env = real_create(cls, *args, **kwargs)
+        armed["on"] = True
+        return env
+
+    monkeypatch.setattr(demos, "_ENVS", {})
+    monkeypatch.setattr(placement.PlacementSampler, "sample", first_scene_fails)
+    monkeypatch.setattr(demos.DemoEnv, "create", classmethod(create))
+    root = tmp_path / "demos"
+    summary = demos.generate_demos(TASK, 1, root, variations=[0], progress=False)
+    assert summary["new"] == 1 and summary["units_given_up"] == 0
+    seed0 = json.loads((root / "manifest.json").read_text())["seed0"]
+    seeds = demo_seeds(seed0, 0, 0, 2)
+    assert store.failure_path(root, TASK, 0, seeds[0]).is_file()  # the seed that could not be placed
+    (episode,) = (root / "episodes" / TASK).iterdir()
+    assert json.loads((episode / "meta.json").read_text())["seed"] == seeds[1]  # the unit's next seed
+    for env in demos._ENVS.values():
+        env.close()

@@ -129,11 +129,17 @@ class DemoEnv:
         return cls(task_id, env, log, scratch)
 
     def run(self, seed: int, variation: int, exact: bool = False) -> bool:
-        """Reset to ``(seed, variation)`` and run the solution; True on task success."""
+        """Reset to ``(seed, variation)`` and run the solution; True on task success. A seed whose
+        scene has no collision-free placement (:class:`~.placement.PlacementError`, a property of the
+        seed on every machine) fails as an unsolved one does: the unit goes on to its next seed."""
+        from .placement import PlacementError
         from .planning import PlanningFailed
         from .solutions import solve
 
-        self.env.reset(seed=seed, options=reset_options(variation, exact))
+        try:
+            self.env.reset(seed=seed, options=reset_options(variation, exact))
+        except PlacementError:
+            return False
         try:
             solve(self.env)
         except PlanningFailed:
