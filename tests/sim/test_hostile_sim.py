@@ -246,3 +246,39 @@ def test_a_seed_whose_scene_cannot_be_placed_is_a_failed_seed_not_a_crash(tmp_pa
     assert json.loads((episode / "meta.json").read_text())["seed"] == seeds[1]  # the unit's next seed
     for env in demos._ENVS.values():
         env.close()
+
+
+def test_an_evaluation_scene_that_cannot_be_placed_is_named(tmp_path, monkeypatch):
+    """An episode's scene with no collision-free placement cannot be evaluated (skipping it would
+    change what the success rate averages over): the error names the task, seed and episode, and
+    the episodes evaluated before it are kept."""
+    import spatialactor_core.sim.demos as demos
+    from spatialactor_core.sim import placement
+    from spatialactor_core.sim.evaluate import evaluate
+    from spatialactor_core.sim.policies import RandomPolicy
+
+    out = tmp_path / "eval"
+    evaluate(lambda: RandomPolicy(seed=0), TASK, episodes=1, seeds=[0], out_dir=out, policy_name="random",
+             max_keyframes=1, progress=False)  # fmt: skip
+    before = (out / "results.json").read_text()
+
+    real_sample, real_make = placement.PlacementSampler.sample, demos.make_env
+    armed = {"on": False}
+
+    def never_once_made(self, radius, min_gap=0.0):  # the env's own reset at construction places as usual
+        if armed["on"]:
+            raise placement.PlacementError("no free spot (injected)")
+        return real_sample(self, radius, min_gap)
+
+    def make_env(*args, **kwargs):
+        env = real_make(*args, **kwargs)
+        armed["on"] = True
+        return env
+
+    monkeypatch.setattr(placement.PlacementSampler, "sample", never_once_made)
+    monkeypatch.setattr(demos, "make_env", make_env)
+    with pytest.raises(placement.PlacementError, match=rf"{TASK} evaluation seed 0, episode 1 \(scene seed \d+, "
+                       r"variation \d+\): the scene cannot be placed: no free spot \(injected\)"):  # fmt: skip
+        evaluate(lambda: RandomPolicy(seed=0), TASK, episodes=2, seeds=[0], out_dir=out, policy_name="random",
+                 max_keyframes=1, progress=False)  # fmt: skip
+    assert (out / "results.json").read_text() == before

@@ -112,13 +112,18 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
                  exact):
     from .demos import reset_options
     from .observation import capture
+    from .placement import PlacementError
 
     import torch
 
     if hasattr(policy, "prepare_episode"):
         policy.prepare_episode(task, env_seed, variation, env_kwargs)
     t0 = time.perf_counter()
-    env.reset(seed=env_seed, options=reset_options(variation, exact))
+    try:
+        env.reset(seed=env_seed, options=reset_options(variation, exact))
+    except PlacementError as e:  # a demo seed that cannot be placed is skipped; an episode cannot be
+        raise PlacementError(f"{task} evaluation seed {seed}, episode {ep} (scene seed {env_seed}, variation "
+                             f"{variation}): the scene cannot be placed: {e}") from None  # fmt: skip
     executor.reset()
     instruction = env.unwrapped.instruction
     policy.reset(task, instruction)
