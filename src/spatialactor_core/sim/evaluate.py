@@ -121,7 +121,7 @@ def _run_episode(env, executor, policy, task, seed, env_seed, ep, variation, env
     t0 = time.perf_counter()
     try:
         env.reset(seed=env_seed, options=reset_options(variation, exact))
-    except PlacementError as e:  # a demo seed that cannot be placed is skipped; an episode cannot be
+    except PlacementError as e:  # a demo's seed may be skipped, an episode's not: it would change the average
         raise PlacementError(f"{task} evaluation seed {seed}, episode {ep} (scene seed {env_seed}, variation "
                              f"{variation}): the scene cannot be placed: {e}") from None  # fmt: skip
     executor.reset()
