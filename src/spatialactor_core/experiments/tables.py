@@ -132,8 +132,7 @@ def reproduce_table(
     reused = sum(len(r.recorded) for r in rows)
     if records is not None:
         sources = sorted({src for r in rows for src in r.sources})
-        # relative to the table's directory, as the committed table and its records are laid out on any machine
-        shown = Path(os.path.relpath(Path(records).resolve(), Path(results_dir).resolve())).as_posix()
+        shown = _from_table(records, results_dir)
         payload["records"] = {"dir": shown, "evaluations": evaluations, "reused": reused, "sources": sources}
         md += [f"Run records: [{shown}]({shown}) ({reused} of the {evaluations} evaluations re-used from them, the "
                "others run here and recorded)" + (f"; recorded at {', '.join(sources)}." if sources else "."), ""]  # fmt: skip
@@ -165,11 +164,16 @@ def reproduce_table(
     return results_dir / f"{table}.md"
 
 
+def _from_table(path: str | Path, results_dir: Path) -> str:
+    """``path`` relative to the table's directory, as the committed table and its records are laid
+    out in a checkout on any machine (a campaign that passes absolute paths would write this machine's)."""
+    return Path(os.path.relpath(Path(path).resolve(), Path(results_dir).resolve())).as_posix()
+
+
 def _relative_run_dirs(row: dict[str, Any], results_dir: Path) -> dict[str, Any]:
-    """``row`` with its run directories relative to the table's directory, as its records are laid
-    out in a checkout on any machine (a campaign that passes absolute paths wrote this machine's)."""
+    """``row`` with its run directories relative to the table's directory (:func:`_from_table`)."""
     def shown(path: str | None) -> str | None:
-        return None if path is None else Path(os.path.relpath(Path(path).resolve(), Path(results_dir).resolve())).as_posix()
+        return None if path is None else _from_table(path, results_dir)
 
     return {**row, "run_dir": shown(row["run_dir"]), "run_dirs": [shown(p) for p in row["run_dirs"]]}
 
