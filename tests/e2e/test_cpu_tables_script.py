@@ -18,14 +18,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 STAND_IN = r"""#!/usr/bin/env bash
-# logs "<start|end> <pid> <args>"; the first worker to take the view table's run "trains" (sleeps)
+# logs "<start|end> <pid> <args>"; with STUB_VIEW_RUN=1 the first worker to take the view table's run
+# "trains" (sleeps); one process generating a demo set sleeps too, data_scaling's STUB_DS_DEMOS seconds
 log="$STUB_LOG"
 echo "start $$ $*" >> "$log"
-if [[ " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
+if [[ ${STUB_VIEW_RUN:-1} == 1 && " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] \
+    && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
   echo "trains $$ view" >> "$log"
   sleep 3
 fi
-if [[ " $* " == *" --demos-only "* && " $* " == *" --workers 1 "* ]]; then sleep 0.3; fi
+if [[ " $* " == *" --demos-only "* && " $* " == *" --workers 1 "* ]]; then
+  if [[ " $* " == *"reproduce data_scaling "* ]]; then sleep "${STUB_DS_DEMOS:-0.3}"; else sleep 0.3; fi
+fi
 echo "end $$ $*" >> "$log"
 """
 
@@ -69,21 +73,40 @@ def test_one_seed_then_the_once_tables_whose_demos_are_made_beside_the_last_run(
     assert set(tables[seed0_table + 1 : first_seed1]) == {"backbone", "view", "sgm_expert", "data_scaling", "fewshot"}
     assert set(tables[first_seed1:]) == {"ablation"} and args[-1].endswith("--seeds 0 1") and "--results" in args[-1]
 
-    # the own-demos tables' demos: one process, begun while the view run still trains, never two at once
+    # the own-demos tables' demos: one process each, begun while the view run still trains
     (trainer,) = [pid for event, pid, _ in calls if event == "trains"]  # the other worker found the run held
     trained = [(s, e) for s, e in _span(calls, "reproduce view --scale cpu --data-root") if calls[s][1] == trainer]
     generations = _span(calls, "--workers 1 --demos-only")
     assert len(trained) == 1 and generations
     assert any(s < trained[0][1] for s, _ in generations)  # beside the training, not after it
-    for (_, end), (start, _) in zip(generations, generations[1:]):
-        assert end < start  # under the lock: one writer at a time
-    assert {a.split()[1] for e, _, a in calls if e == "start" and "--workers 1 --demos-only" in a} == {
-        "data_scaling", "fewshot"}  # fmt: skip
-    # every demo set complete before the own-demos tables' workers start
-    own_runs = _span(calls, "--seeds 0 --worker --records")
-    own_runs = [(s, e) for s, e in own_runs if calls[s][2].split()[1] in ("data_scaling", "fewshot")]
-    last_generation = max(e for s, e in _span(calls, "--demos-only") if calls[s][2].split()[1] in ("data_scaling", "fewshot"))
-    assert own_runs and min(s for s, _ in own_runs) > last_generation
+    _check_own_demos(calls)
+
+
+def _check_own_demos(calls: list[tuple[str, str, str]]) -> None:
+    """Each own-demos table's demos in one process at a time, and its runs only once they are complete."""
+    generated = {a.split()[1] for e, _, a in calls if e == "start" and "--workers 1 --demos-only" in a}
+    assert generated == {"data_scaling", "fewshot"}
+    for table in generated:
+        spans = _span(calls, f"reproduce {table} --scale cpu --data-root data --records")
+        spans = [(s, e) for s, e in spans if "--demos-only" in calls[s][2]]
+        for (_, end), (start, _) in zip(spans, spans[1:]):
+            assert end < start  # under the table's lock: one writer at a time
+        runs = [s for s, _ in _span(calls, f"reproduce {table} --scale cpu --data-root data --runs") if "--worker" in calls[s][2]]
+        assert runs and min(runs) > spans[0][1]  # after the first generation ended
+
+
+@pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
+def test_once_tables_recorded_the_two_workers_generate_one_demo_set_each(tmp_path):
+    # a fresh machine where every ONCE_TABLES run is recorded: nothing to train first
+    calls = _campaign(tmp_path, TABLES="ablation", SEEDS="0", STUB_VIEW_RUN="0", STUB_DS_DEMOS="3")
+    _check_own_demos(calls)
+    generations = _span(calls, "--workers 1 --demos-only")
+    data_scaling = next(s for s in generations if "reproduce data_scaling" in calls[s[0]][2])
+    fewshot = [s for s in generations if "reproduce fewshot" in calls[s[0]][2]]
+    assert fewshot[0][0] < data_scaling[1]  # both demo sets at once, by different workers
+    assert calls[fewshot[0][0]][1] != calls[data_scaling[0]][1]
+    fewshot_runs = [s for s, _ in _span(calls, "reproduce fewshot --scale cpu --data-root data --runs") if "--worker" in calls[s][2]]
+    assert min(fewshot_runs) < data_scaling[1]  # trained while data_scaling's demos are still being generated
 
 
 def test_empty_once_tables_are_skipped_and_status_only_reads(tmp_path):
