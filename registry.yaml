@@ -105,7 +105,7 @@ tables:
     # The paper's 25 to 500 demos per task are 1/4 to 5 times its 100; a scale that sets its own
     # data.demos_per_task would give every row that one, so each such scale says the rows' here.
     scale_sets:
-      cpu:  # 64 per task: 16 to 320 (the 320-per-task demos take ~30 minutes on 2 cores)
+      cpu:  # 64 per task: 16 to 320 (the 320-per-task set links the 64 of the scale's own set and plans the rest)
         spatialactor-demos-25: [data.demos_per_task=16]
         spatialactor-demos-50: [data.demos_per_task=32]
         spatialactor-demos-200: [data.demos_per_task=128]

@@ -122,8 +122,9 @@ run_seed() {
 # expert is pre-trained the same way first unless committed: benchmarks/results/depth_expert.md
 # compares the two offline), 4 for data_scaling (16 to 320 demos per task) and 2 pre-training runs
 # on the core suite and 2 fine-tuning runs for fewshot. ONCE_TABLES train on the demos above and
-# start at once; ONCE_TABLES_OWN_DEMOS have demo sets of their own (data_scaling's 320 per task, ~60
-# minutes in one process, and fewshot's core suite). A worker out of ONCE_TABLES' runs generates,
+# start at once; ONCE_TABLES_OWN_DEMOS have demo sets of their own (data_scaling's 320 per task and
+# fewshot's core suite: 1920 and 512 demos, of which the 384 the ablation's set holds are linked
+# from it, the rest ~1.5 hours and ~10 minutes in one process beside the other). A worker out of ONCE_TABLES' runs generates,
 # in one process, each of those demo sets that the other worker is not generating, then trains their
 # runs, a table as soon as its demos are complete: a fresh machine trains before it generates demos
 # that only later runs need, and where every ONCE_TABLES run is recorded the two workers generate

@@ -49,3 +49,14 @@ def test_demos_are_exact_unless_asked_otherwise(flags, exact, monkeypatch, tmp_p
     assert args.func(args) == 0
     assert seen["exact"] is exact
 
+
+
+def test_demos_reuse_from_a_directory_that_is_no_demo_set_is_a_one_line_error_naming_it(tmp_path, capsys):
+    out = tmp_path / "d"
+    args = _parser().parse_args(["demos", "--suite", "SA-PickColorCube-v1", "--per-variation", "1", "--out", str(out),
+                                 "--reuse-from", str(tmp_path / "small"), "--reuse-from", str(tmp_path)])  # fmt: skip
+    assert args.reuse_from == [str(tmp_path / "small"), str(tmp_path)]
+    assert args.func(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"reuse_from: {tmp_path / 'small'} is not a demo set" in err
+    assert not out.exists()

@@ -265,6 +265,64 @@ def test_demos_like_their_records_take_the_recorded_seeds_first(tmp_path):
     assert [p.name for p in (root / "episodes" / TASK).iterdir()] == ["v00_i0000_s1"]
 
 
+def test_a_demo_set_links_the_demos_other_sets_of_its_generation_made_and_generates_the_rest(tmp_path, monkeypatch):
+    """``reuse_from``: a unit whose demo another set of the same generation holds is hard-linked, not
+    planned again (data_scaling's 320 demos per task start from the 64 of the ablation's set), but
+    only where this generation would make that demo: the unit's first seed, or a later one whose
+    earlier seeds that set recorded as failed. Other generations are skipped; a directory that is no
+    demo set is refused before anything is written."""
+    import os
+    import shutil
+
+    from spatialactor_core.experiments.runs import ensure_demos
+    from spatialactor_core.sim import demos
+    from spatialactor_core.sim import episode_store as store
+
+    small = tmp_path / "sets" / "small"
+    demos.generate_demos(TASK, 1, small, variations=[0], progress=False)  # v00_i0000_s0, planned
+    (planned,) = (small / "episodes" / TASK).iterdir()
+
+    def fake_set(name: str, episode: str, failed: list[int], **generation) -> Path:
+        """A set holding ``planned``'s files under another unit's name (only linking is tested)."""
+        root = tmp_path / "sets" / name
+        manifest = {**json.loads((small / "manifest.json").read_text()), **generation}
+        (root / "episodes" / TASK).mkdir(parents=True)
+        (root / "manifest.json").write_text(json.dumps(manifest))
+        shutil.copytree(planned, root / "episodes" / TASK / episode)
+        for seed in failed:
+            store.atomic_write_json(store.failure_path(root, TASK, 0, seed), {"task": TASK, "variation": 0, "seed": seed})
+        return root
+
+    unproven = fake_set("a-unproven", "v00_i0001_s1001", [])  # seed 1000 never tried there
+    proven = fake_set("b-proven", "v00_i0001_s1001", [1000])  # seed 1000 failed there
+    inexact = fake_set("c-inexact", "v00_i0002_s2000", [], exact=False)  # another generation
+    big = tmp_path / "sets" / "big"
+    with pytest.raises(ValueError, match=f"reuse_from: {tmp_path} is not a demo set"):
+        demos.generate_demos(TASK, 3, big, variations=[0], progress=False, reuse_from=[tmp_path])
+    assert not big.exists()
+
+    summary = demos.generate_demos(TASK, 3, big, variations=[0], progress=False,
+                                   reuse_from=[small, unproven, proven, inexact])  # fmt: skip
+    assert (summary["reused"], summary["new"], summary["episodes"]) == (2, 1, 3)
+    names = sorted(p.name for p in (big / "episodes" / TASK).iterdir())
+    assert names[:2] == ["v00_i0000_s0", "v00_i0001_s1001"] and names[2].startswith("v00_i0002_")
+
+    def inode(root: Path, name: str) -> int:
+        return os.stat(root / "episodes" / TASK / name / "keyframes.h5").st_ino
+
+    assert inode(big, "v00_i0000_s0") == inode(small, "v00_i0000_s0")
+    assert inode(big, "v00_i0001_s1001") == inode(proven, "v00_i0001_s1001") != inode(unproven, "v00_i0001_s1001")
+    assert inode(big, names[2]) not in {inode(inexact, "v00_i0002_s2000"), inode(small, "v00_i0000_s0")}
+    assert store.failure_path(big, TASK, 0, 1000).is_file()  # as planning the unit would have recorded
+    assert len(json.loads((big / "index.json").read_text())["episodes"]) == 3
+
+    # a table's demos borrow from every other set under the same data root
+    calls = []
+    monkeypatch.setattr(demos, "generate_demos", lambda *a, **k: calls.append(k["reuse_from"]))
+    assert ensure_demos(TASK, 1, tmp_path / "sets", workers=1) == tmp_path / "sets" / f"{TASK}-pv1"
+    assert calls == [sorted(tmp_path / "sets" / n for n in ("a-unproven", "b-proven", "big", "c-inexact", "small"))]
+
+
 def test_demos_keyframes_resume_and_dataset(tmp_path):
     from spatialactor_core.data.dataset import KeyframeDataset, collate
     from spatialactor_core.sim.demos import generate_demos

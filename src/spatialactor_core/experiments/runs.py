@@ -30,15 +30,18 @@ def ensure_demos(
     generated (or completed) if needed; ``heldout`` gives a set from seeds no training demo or
     evaluation episode uses; ``min_per_task``: see :func:`~spatialactor_core.sim.demos.generate_demos`.
     With ``records``, the seeds of the demos those records were made on are tried first
-    (:meth:`~.records.RunRecords.demo_seeds`)."""
+    (:meth:`~.records.RunRecords.demo_seeds`). The other sets under ``data_root`` lend the demos
+    they share with this one (``reuse_from``: a table's 320 demos per task start from the 64 of
+    another table's set, the core suite from the replayable suite's common tasks)."""
     from ..sim.demos import demo_generation, generate_demos
 
     name = f"{suite}-pv{per_variation}{'' if min_per_task is None else f'-pt{min_per_task}'}{'-heldout' if heldout else ''}"
     out = Path(data_root) / name
     seed0 = HELDOUT_SEED0 if heldout else 0
     seeds_like = records.demo_seeds(demo_generation(seed0)) if records is not None else None
+    others = sorted(p.parent for p in Path(data_root).glob("*/manifest.json") if p.parent != out)
     generate_demos(suite, per_variation, out, workers=workers, seed0=seed0, min_per_task=min_per_task,
-                   seeds_like=seeds_like)  # fmt: skip
+                   seeds_like=seeds_like, reuse_from=others)  # fmt: skip
     return out
 
 

@@ -50,7 +50,8 @@ def cmd_demos(args: argparse.Namespace) -> int:
     try:
         check_output_dir(args.out, "--out")
         summary = generate_demos(args.suite, args.per_variation, args.out, workers=args.workers, seed0=args.seed,
-                                 min_per_task=args.min_per_task, exact=not args.no_exact)  # fmt: skip
+                                 min_per_task=args.min_per_task, exact=not args.no_exact,
+                                 reuse_from=args.reuse_from)  # fmt: skip
     except (ValueError, SpatialActorError) as e:
         return _error(str(e))
     print(json.dumps(summary, indent=2))
@@ -165,6 +166,9 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="dataset directory (keep it outside git)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed of the deterministic seed scheme (default 0)")
+    p.add_argument("--reuse-from", action="append", default=[], metavar="DIR",
+                   help="another demo set of the same generation (seed, cameras, exactness) whose demos this one "
+                        "shares, hard-linked instead of generated again (repeatable; other generations are skipped)")
     p.add_argument("--no-exact", action="store_true",
                    help="skip the scene rebuild at every reset (~0.2 s per demo faster; the demos then depend on "
                         "how they fell to workers, so two runs of the command may differ slightly)")

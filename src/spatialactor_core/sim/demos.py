@@ -30,7 +30,7 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -338,6 +338,7 @@ def generate_demos(
     variations: list[int] | None = None,
     min_per_task: int | None = None,
     seeds_like: Mapping[tuple[str, int, int], int] | None = None,
+    reuse_from: Sequence[str | Path] = (),
 ) -> dict[str, Any]:
     """Generate (or finish generating) the demo dataset of ``suite`` in ``out_dir``.
 
@@ -360,16 +361,22 @@ def generate_demos(
             others of the scheme: the demos another machine made (e.g.
             :meth:`~spatialactor_core.experiments.records.RunRecords.demo_seeds`), where a plan that
             failed there succeeds here or the other way round. Each must be a seed of its unit.
+        reuse_from: other demo sets (e.g. a smaller one of the same suite, or another suite sharing
+            tasks): a unit is taken from one of them, hard-linked, instead of generated, when that set
+            was made by the same generation (:func:`demo_generation`) and holds the demo this
+            generation would make, the unit's first seed to try or one whose every earlier seed is
+            recorded as failed (:func:`_reusable_demo`). Sets of another generation are skipped.
 
     Returns:
-        Summary: ``episodes`` (total on disk), ``new`` (this run), ``failed_attempts`` (this run),
+        Summary: ``episodes`` (total on disk), ``new`` (this run), ``reused`` (linked from
+        ``reuse_from``), ``failed_attempts`` (this run),
         ``failed_attempts_total``, ``units_given_up``, ``per_task`` counts, ``seconds``.
 
     Raises:
         ValueError: on an unknown suite or task id (the known ones are listed), a manifest of a
             different generation config, a corrupt ``manifest.json`` or episode ``meta.json``
-            (the file is named), or a ``seeds_like`` seed outside its unit; all before anything
-            is written.
+            (the file is named), a ``seeds_like`` seed outside its unit, or a ``reuse_from``
+            entry that is not a demo set; all before anything is written.
         ConfigError: ``out_dir`` is a file or not writable.
     """
     from tqdm import tqdm
@@ -391,6 +398,9 @@ def generate_demos(
         if first not in (seeds := demo_seeds(seed0, v, i, max_attempts)):
             raise ValueError(f"seeds_like: seed {first} is not one of the {max_attempts} seeds of {task_id} "
                              f"variation {v} slot {i} under seed0={seed0} (from {seeds[0]})")
+    for d in reuse_from:
+        if not (Path(d) / "manifest.json").is_file():
+            raise ValueError(f"reuse_from: {d} is not a demo set (no manifest.json)")
     check_output_dir(root, "demo directory")
     manifest = {"suite": suite, "tasks": task_ids, **demo_generation(seed0, camera_rig, exact)}
     mpath = root / "manifest.json"
@@ -414,6 +424,8 @@ def generate_demos(
     _remove_stale_scratch(root)
 
     done = {(d.parent.name, d.name.split("_")[0], d.name.split("_")[1]) for d in store.episode_dirs(root)}
+    sources = [_episodes_by_unit(Path(d)) for d in reuse_from if _same_generation(Path(d), root, manifest)]
+    reused = 0
     units = []
     for task_id in task_ids:
         num_variations = TASKS[task_id].NUM_VARIATIONS
@@ -427,6 +439,10 @@ def generate_demos(
                 seeds = demo_seeds(seed0, v, i, max_attempts)
                 if (first := seeds_like.get((task_id, v, i))) is not None:
                     seeds = [first] + [x for x in seeds if x != first]
+                if (found := _reusable_demo(sources, root, task_id, v, i, seeds)) is not None:
+                    store.link_episode(found, root, task_id)
+                    reused += 1
+                    continue
                 units.append((str(root), task_id, v, i, seeds, camera_rig, exact))
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []
@@ -452,12 +468,61 @@ def generate_demos(
     return {
         "episodes": len(index["episodes"]),
         "new": sum(r["ok"] for r in results),
+        "reused": reused,
         "failed_attempts": sum(r["failed"] for r in results),
         "failed_attempts_total": index["failed_attempts"],
         "units_given_up": sum(not r["ok"] for r in results),
         "per_task": per_task,
         "seconds": time.perf_counter() - t0,
     }
+
+
+def _same_generation(source: Path, root: Path, manifest: Mapping[str, Any]) -> bool:
+    """Whether ``source`` is another demo set made by the generation ``manifest`` names (format,
+    seed0, exact, cameras), so that its demos are those this generation makes of the same seeds."""
+    if source.resolve() == root.resolve():
+        return False
+    other = store.read_json(source / "manifest.json")
+    keys = ("format", "seed0", "exact")
+    return {k: other.get(k) for k in keys} == {k: manifest.get(k) for k in keys} and _same_rig(
+        other.get("camera_rig"), manifest.get("camera_rig")
+    )
+
+
+@dataclass(frozen=True)
+class _Source:
+    root: Path
+    episodes: dict[tuple[str, int, int], tuple[int, Path]]  # (task, variation, slot) -> (seed, directory)
+
+
+def _episodes_by_unit(root: Path) -> _Source:
+    episodes = {}
+    for d in store.episode_dirs(root):
+        v, i, seed = store.parse_episode_name(d.name)
+        episodes[(d.parent.name, v, i)] = (seed, d)
+    return _Source(root, episodes)
+
+
+def _reusable_demo(sources: list[_Source], root: Path, task_id: str, variation: int, slot: int,
+                   seeds: list[int]) -> Path | None:
+    """A finished episode of unit ``(task_id, variation, slot)`` in one of ``sources`` that trying
+    ``seeds`` in order here would make too: its seed is the first, or every seed before it failed
+    (a failure record in that set or in ``root``: a plan's outcome follows its seed). The failure
+    records of those earlier seeds are copied into ``root``, as generating the unit would write them."""
+    for source in sources:
+        if (hit := source.episodes.get((task_id, variation, slot))) is None or hit[0] not in seeds:
+            continue
+        seed, directory = hit
+        earlier = seeds[: seeds.index(seed)]
+        records = [store.failure_path(source.root, task_id, variation, s) for s in earlier]
+        ours = [store.failure_path(root, task_id, variation, s) for s in earlier]
+        if not all(a.exists() or b.exists() for a, b in zip(records, ours)):
+            continue
+        for a, b in zip(records, ours):
+            if not b.exists():
+                store.atomic_write_json(b, store.read_json(a))
+        return directory
+    return None
 
 
 def _rig_key(rig: dict | None) -> str:

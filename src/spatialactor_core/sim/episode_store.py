@@ -29,6 +29,7 @@ the previous keyframe's, 0 for the first). Attributes: ``task``, ``variation``, 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from dataclasses import asdict
 from pathlib import Path
@@ -46,6 +47,7 @@ __all__ = [
     "episode_dirs",
     "episode_name",
     "failure_path",
+    "link_episode",
     "parse_episode_name",
     "read_json",
     "rebuild_index",
@@ -125,6 +127,29 @@ def remove_stale_tmp(root: Path) -> int:
         shutil.rmtree(p, ignore_errors=True)
         n += 1
     return n
+
+
+def link_episode(source: Path, root: Path, task_id: str) -> Path:
+    """Put the finished episode directory ``source`` (of another dataset) into ``root`` under the
+    same name: its files hard-linked (copied across file systems) into a ``.tmp-*`` directory that
+    is renamed into place, so the episode appears complete or not at all. Returns the new directory.
+
+    Raises:
+        FileExistsError: ``root`` has that episode already.
+    """
+    source = Path(source)
+    final = Path(root) / "episodes" / task_id / source.name
+    if final.exists():
+        raise FileExistsError(f"{final} exists")
+    tmp = final.with_name(f".tmp-{source.name}-{os.getpid()}")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for f in sorted(source.iterdir()):
+        try:
+            os.link(f, tmp / f.name)
+        except OSError:  # another file system, or links not allowed
+            shutil.copy2(f, tmp / f.name)
+    os.rename(tmp, final)
+    return final
 
 
 def rebuild_index(root: Path) -> dict[str, Any]:
