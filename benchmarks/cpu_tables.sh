@@ -16,7 +16,9 @@
 #
 # Every finished evaluation is also recorded under RECORDS (benchmarks/results/runs/cpu: small json
 # files, committed), and a recorded one is re-used instead of trained again: a campaign longer than
-# one machine's life goes on from a fresh clone where the last machine stopped. The demos are
+# one machine's life goes on from a fresh clone where the last machine stopped. A table whose evaluations
+# are all recorded (as `reproduce --status` matches them) is skipped: its demos are not generated again,
+# nor its files written again. The demos are
 # generated exactly (`exact=True`), so a fresh clone's demos, and with them the runs' names, are
 # those the records were made on.
 #
@@ -103,13 +105,30 @@ run_workers() {
   for pid in "${pids[@]}"; do wait "$pid"; done
 }
 
+# the tables of "$@" (after SEEDS=...) with an evaluation of those seeds not in RECORDS
+# (`reproduce --status`, which reads the records only): a table whose runs are all recorded needs
+# neither its demos, which a fresh machine would otherwise generate again, nor a worker, nor to be
+# written again (its files are committed)
+pending() {
+  local seeds=$1 table line
+  shift
+  for table in "$@"; do
+    line=$($SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $seeds \
+      | grep -E '^[0-9]+ of [0-9]+ evaluations recorded') || { echo "no status of $table" >&2; return 1; }
+    read -r got _ all _ <<<"$line"
+    if [[ $got != "$all" ]]; then echo "$table"; fi
+  done
+}
+
 # one training seed of TABLES, then every table written from the seeds done so far (interim until
-# the last seed)
+# the last seed); nothing where every evaluation of that seed is recorded
 done_seeds=()
 run_seed() {
-  local table
-  run_workers "seed$1" "$1" $TABLES
+  local table open
   done_seeds+=("$1")
+  open=$(pending "$1" $TABLES)
+  if [[ -z "$open" ]]; then echo "seed $1: every evaluation recorded"; return 0; fi
+  run_workers "seed$1" "$1" $open
   for table in $TABLES; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
       --seeds "${done_seeds[@]}"
@@ -167,19 +186,21 @@ own_demos_then_runs() {
 }
 
 run_once_tables() {
-  local table
-  if [[ " $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS " == *" sgm_expert "* ]]; then
+  local table once own
+  once=$(pending 0 $ONCE_TABLES)
+  own=$(pending 0 $ONCE_TABLES_OWN_DEMOS)
+  if [[ " $once " == *" sgm_expert "* || " $own " == *" sgm_expert "* ]]; then
     pretrain_expert zoedepth spatialactor-zoedepth-tiny
   fi
-  for table in $ONCE_TABLES; do  # no demos to generate unless DATA lacks the set above
+  for table in $once; do  # no demos to generate unless DATA lacks the set above
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --records "$RECORDS" --workers 2 --demos-only
   done
   # each worker out of ONCE_TABLES' runs generates the other tables' demos no other worker holds,
-  # then trains their runs
-  if [[ -n "${ONCE_TABLES// }" ]]; then THEN=own_demos_then_runs run_workers once 0 $ONCE_TABLES; fi
-  own_demos 2  # every demo set complete before the workers start (nothing left when THEN ran)
-  if [[ -n "${ONCE_TABLES_OWN_DEMOS// }" ]]; then run_workers once-own-demos 0 $ONCE_TABLES_OWN_DEMOS; fi
-  for table in $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS; do
+  # then trains their runs; with no ONCE_TABLES run left, both cores generate those demos first
+  if [[ -n "${once// }" ]]; then ONCE_TABLES_OWN_DEMOS=$own THEN=own_demos_then_runs run_workers once 0 $once; fi
+  ONCE_TABLES_OWN_DEMOS=$own own_demos 2  # every demo set complete before the workers start
+  if [[ -n "${own// }" ]]; then run_workers once-own-demos 0 $own; fi
+  for table in $once $own; do
     $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
   done
 }

@@ -20,8 +20,14 @@ ROOT = Path(__file__).resolve().parents[2]
 STAND_IN = r"""#!/usr/bin/env bash
 # logs "<start|end> <pid> <args>"; with STUB_VIEW_RUN=1 the first worker to take the view table's run
 # "trains" (sleeps); one process generating a demo set sleeps too, data_scaling's STUB_DS_DEMOS seconds
+# "--status" answers "N of 2 evaluations recorded": 2 for the tables in STUB_RECORDED, else 0
 log="$STUB_LOG"
 echo "start $$ $*" >> "$log"
+if [[ " $* " == *" --status "* ]]; then
+  table=$2
+  if [[ " ${STUB_RECORDED:-} " == *" $table "* ]]; then echo "2 of 2 evaluations recorded; 1 runs"
+  else echo "0 of 2 evaluations recorded; 1 runs"; fi
+fi
 if [[ ${STUB_VIEW_RUN:-1} == 1 && " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] \
     && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
   echo "trains $$ view" >> "$log"
@@ -51,7 +57,12 @@ def _campaign(tmp_path: Path, *script_args: str, **env: str) -> list[tuple[str, 
             "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results"), **env}  # fmt: skip
     subprocess.run(["bash", str(tmp_path / "benchmarks" / "cpu_tables.sh"), *script_args], cwd=tmp_path, env=full, check=True,
                    timeout=120, capture_output=True)  # fmt: skip
-    return [tuple(line.split(" ", 2)) for line in log.read_text().splitlines()]  # type: ignore[misc]
+    calls = [tuple(line.split(" ", 2)) for line in log.read_text().splitlines()]
+    if "--status" in script_args:
+        return calls  # type: ignore[return-value]
+    # the campaign's own queries (`pending`) read the records only: left out of the order checked
+    asked = {pid for event, pid, args in calls if event == "start" and " --status " in f" {args} "}
+    return [c for c in calls if c[1] not in asked]  # type: ignore[misc]
 
 
 def _span(calls: list[tuple[str, str, str]], match: str) -> list[tuple[int, int]]:
@@ -117,3 +128,20 @@ def test_empty_once_tables_are_skipped_and_status_only_reads(tmp_path):
     assert [a.split()[1] for a in calls] == ["ablation", "noise", "backbone", "view", "sgm_expert", "data_scaling", "fewshot"]
     assert all("--status" in a for a in calls)  # nothing generated or trained
     assert all("--seeds 0 1" in a for a in calls[:2]) and all(a.endswith("--seeds 0") for a in calls[2:])
+
+
+@pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
+def test_recorded_tables_are_skipped_and_the_one_left_gets_both_cores_for_its_demos(tmp_path):
+    # a fresh machine where seed 0 of every table but data_scaling is recorded
+    recorded = "ablation backbone view sgm_expert fewshot"
+    calls = _campaign(tmp_path, TABLES="ablation", SEEDS="0", STUB_RECORDED=recorded, STUB_VIEW_RUN="0")
+    args = [a for e, _, a in calls if e == "start"]
+    assert args[0].startswith("reproduce ablation") and args[0].endswith("--demos-only")  # the shared demos
+    assert {a.split()[1] for a in args[1:]} == {"data_scaling"}  # nothing of a recorded table, its table file neither
+    demos = [a for a in args if "--demos-only" in a][1:]
+    assert demos == [a for a in demos if "--workers 2" in a] and demos  # one process of two workers, alone
+    first_run = next(i for i, a in enumerate(args) if "--worker " in a + " ")
+    assert all("--demos-only" in a for a in args[1:first_run])
+    runs = [a for a in args if "--seeds 0 --worker" in a]
+    assert len(runs) == 2  # the two workers
+    assert args[-1].endswith("--seeds 0") and "--results" in args[-1]  # its table, from the records
