@@ -507,12 +507,15 @@ def _reusable_demo(sources: list[_Source], root: Path, task_id: str, variation: 
                    seeds: list[int]) -> Path | None:
     """A finished episode of unit ``(task_id, variation, slot)`` in one of ``sources`` that trying
     ``seeds`` in order here would make too: its seed is the first, or every seed before it failed
-    (a failure record in that set or in ``root``: a plan's outcome follows its seed). The failure
+    (a failure record in that set or in ``root``: a plan's outcome follows its seed), and ``root``
+    has no failure record of it. The failure
     records of those earlier seeds are copied into ``root``, as generating the unit would write them."""
     for source in sources:
         if (hit := source.episodes.get((task_id, variation, slot))) is None or hit[0] not in seeds:
             continue
         seed, directory = hit
+        if store.failure_path(root, task_id, variation, seed).exists():  # this set's own try of it failed
+            continue
         earlier = seeds[: seeds.index(seed)]
         records = [store.failure_path(source.root, task_id, variation, s) for s in earlier]
         ours = [store.failure_path(root, task_id, variation, s) for s in earlier]
