@@ -143,11 +143,12 @@ run_seed() {
 # on the core suite and 2 fine-tuning runs for fewshot. ONCE_TABLES train on the demos above and
 # start at once; ONCE_TABLES_OWN_DEMOS have demo sets of their own (data_scaling's 320 per task and
 # fewshot's core suite: 1920 and 512 demos, of which the 384 the ablation's set holds are linked
-# from it, the rest ~1.5 hours and ~10 minutes in one process beside the other). A worker out of ONCE_TABLES' runs generates,
-# in one process, each of those demo sets that the other worker is not generating, then trains their
-# runs, a table as soon as its demos are complete: a fresh machine trains before it generates demos
-# that only later runs need, and where every ONCE_TABLES run is recorded the two workers generate
-# one demo set each and the first done trains while the other still generates.
+# from it, the rest ~1.5 hours and ~10 minutes in one process beside the other). A worker out of
+# ONCE_TABLES' runs generates, in one process, each of those demo sets that the other worker is not
+# generating, then trains their runs, a table as soon as its demos are complete: a fresh machine
+# trains before it generates demos that only later runs need, the two workers generate one demo set
+# each, and the first done trains while the other still generates. With every ONCE_TABLES run
+# recorded (`pending`) both cores generate the own-demos sets first, then their workers start.
 
 # the demo sets of ONCE_TABLES_OWN_DEMOS with $1 processes (generated or completed)
 own_demos() {

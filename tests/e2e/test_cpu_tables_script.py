@@ -107,8 +107,8 @@ def _check_own_demos(calls: list[tuple[str, str, str]]) -> None:
 
 
 @pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
-def test_once_tables_recorded_the_two_workers_generate_one_demo_set_each(tmp_path):
-    # a fresh machine where every ONCE_TABLES run is recorded: nothing to train first
+def test_once_runs_that_end_at_once_leave_the_two_workers_one_demo_set_each(tmp_path):
+    # the once pass's runs pending but ending at once (none trains): both workers reach the demos together
     calls = _campaign(tmp_path, TABLES="ablation", SEEDS="0", STUB_VIEW_RUN="0", STUB_DS_DEMOS="3")
     _check_own_demos(calls)
     generations = _span(calls, "--workers 1 --demos-only")

@@ -424,8 +424,6 @@ def generate_demos(
     _remove_stale_scratch(root)
 
     done = {(d.parent.name, d.name.split("_")[0], d.name.split("_")[1]) for d in store.episode_dirs(root)}
-    sources = [_episodes_by_unit(Path(d)) for d in reuse_from if _same_generation(Path(d), root, manifest)]
-    reused = 0
     units = []
     for task_id in task_ids:
         num_variations = TASKS[task_id].NUM_VARIATIONS
@@ -439,11 +437,19 @@ def generate_demos(
                 seeds = demo_seeds(seed0, v, i, max_attempts)
                 if (first := seeds_like.get((task_id, v, i))) is not None:
                     seeds = [first] + [x for x in seeds if x != first]
-                if (found := _reusable_demo(sources, root, task_id, v, i, seeds)) is not None:
-                    store.link_episode(found, root, task_id)
-                    reused += 1
-                    continue
                 units.append((str(root), task_id, v, i, seeds, camera_rig, exact))
+    reused = 0
+    if units and reuse_from:  # the other sets are listed only when this one lacks demos
+        sources = [_episodes_by_unit(Path(d)) for d in reuse_from if _same_generation(Path(d), root, manifest)]
+        planned = []
+        for unit in units:
+            _, task_id, v, i, seeds, *_ = unit
+            if (found := _reusable_demo(sources, root, task_id, v, i, seeds)) is not None:
+                store.link_episode(found, root, task_id)
+                reused += 1
+            else:
+                planned.append(unit)
+        units = planned
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []
     bar = tqdm(total=len(units), desc=f"demos {suite}", disable=not progress, unit="demo")
@@ -508,8 +514,8 @@ def _reusable_demo(sources: list[_Source], root: Path, task_id: str, variation: 
     """A finished episode of unit ``(task_id, variation, slot)`` in one of ``sources`` that trying
     ``seeds`` in order here would make too: its seed is the first, or every seed before it failed
     (a failure record in that set or in ``root``: a plan's outcome follows its seed), and ``root``
-    has no failure record of it. The failure
-    records of those earlier seeds are copied into ``root``, as generating the unit would write them."""
+    has no failure record of it. The failure records of those earlier seeds are copied into
+    ``root``, as generating the unit would write them."""
     for source in sources:
         if (hit := source.episodes.get((task_id, variation, slot))) is None or hit[0] not in seeds:
             continue
