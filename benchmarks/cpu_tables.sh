@@ -62,12 +62,12 @@ export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 LP_NUM_THREADS=1
 # `bash benchmarks/cpu_tables.sh --status`: what is recorded, in training here and left of every
 # table (`reproduce --status`: reads the records and RUNS, changes nothing), then stop
 if [[ "${1:-}" == --status ]]; then
-  for table in $TABLES; do
-    $SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $SEEDS; echo
-  done
-  for table in $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS; do
-    $SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds 0; echo
-  done
+  if [[ -n "${TABLES// }" ]]; then
+    $SA reproduce $TABLES --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $SEEDS; echo
+  fi
+  if [[ -n "${ONCE_TABLES// }${ONCE_TABLES_OWN_DEMOS// }" ]]; then
+    $SA reproduce $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds 0
+  fi
   exit 0
 fi
 mkdir -p "$LOGS" "$RECORDS"
@@ -106,18 +106,21 @@ run_workers() {
 }
 
 # the tables of "$@" (after SEEDS=...) with an evaluation of those seeds not in RECORDS
-# (`reproduce --status`, which reads the records only): a table whose runs are all recorded needs
-# neither its demos, which a fresh machine would otherwise generate again, nor a worker, nor to be
-# written again (its files are committed)
+# (`reproduce --status`, which reads the records only; one process for all, each table's answer under
+# its "# TABLE at scale cpu: status" heading): a table whose runs are all recorded needs neither its
+# demos, which a fresh machine would otherwise generate again, nor a worker, nor to be written again
+# (its files are committed)
 pending() {
-  local seeds=$1 table line
+  local seeds=$1 answer
   shift
-  for table in "$@"; do
-    line=$($SA reproduce "$table" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $seeds \
-      | grep -E '^[0-9]+ of [0-9]+ evaluations recorded') || { echo "no status of $table" >&2; return 1; }
-    read -r got _ all _ <<<"$line"
-    if [[ $got != "$all" ]]; then echo "$table"; fi
-  done
+  (($#)) || return 0
+  answer=$($SA reproduce "$@" --scale cpu --status --records "$RECORDS" --runs "$RUNS" --seeds $seeds) || return 1
+  awk -v asked="$*" '
+    /^# [^ ]+ at scale [^ ]+: status$/ { table = $2 }
+    /^[0-9]+ of [0-9]+ evaluations recorded/ { told[table] = 1; if ($1 != $3) print table }
+    END { n = split(asked, want, " ")
+          for (i = 1; i <= n; i++) if (!(want[i] in told)) { print "no status of " want[i] > "/dev/stderr"; exit 1 } }
+  ' <<<"$answer"
 }
 
 # one training seed of TABLES, then every table written from the seeds done so far (interim until
@@ -187,9 +190,11 @@ own_demos_then_runs() {
 }
 
 run_once_tables() {
-  local table once own
-  once=$(pending 0 $ONCE_TABLES)
-  own=$(pending 0 $ONCE_TABLES_OWN_DEMOS)
+  local table open once="" own=""
+  open=$(pending 0 $ONCE_TABLES $ONCE_TABLES_OWN_DEMOS)
+  for table in $open; do
+    if [[ " $ONCE_TABLES_OWN_DEMOS " == *" $table "* ]]; then own+=" $table"; else once+=" $table"; fi
+  done
   if [[ " $once " == *" sgm_expert "* || " $own " == *" sgm_expert "* ]]; then
     pretrain_expert zoedepth spatialactor-zoedepth-tiny
   fi

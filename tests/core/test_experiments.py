@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from spatialactor_core import Catalog, ConfigError, RegistryError, WeightsError
+from spatialactor_core.cli import main
 from spatialactor_core.experiments import RowResult, aggregate_rows, parse_shard, plan_jobs
 
 REGISTRY = """
@@ -501,7 +502,7 @@ def test_a_value_of_one_training_seed_is_shown_without_a_spread():
     assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))
 
 
-def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path, monkeypatch):
+def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path, monkeypatch, capsys):
     """`reproduce --status` reads the records (on any training demos) and the runs directory's
     checkpoints: one evaluation recorded, one run part-trained, the rest to train; nothing is
     written and no lock is taken. Without the pretrained weights the records were made with, no
@@ -538,7 +539,17 @@ def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lo
     assert "| base-row | 3 | none |" in text and "50.0 % (15 / 30) | 2.2 cm |" in text
     assert "1 of 4 evaluations recorded; 4 runs, of which 2 to train from the start and 1 part-trained here (newest checkpoints at steps 5)" in text
     assert "Training time recorded for 1 of its runs: 0.2 hours in all, a median of 10 minutes" in text
+    # the command: several tables in one process, each under its heading, in the order given
+    cli = ["--registry", str(tmp_path / "registry.yaml"), "reproduce", "tm", "t", "--scale", "seeded"]
+    where = ["--records", str(tmp_path / "records"), "--runs", str(tmp_path / "runs"), "--seeds", "3"]
+    capsys.readouterr()
+    assert main([*cli, "--status", *where]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(text + "\n# t at scale seeded: status\n") and out.count(" evaluations recorded;") == 2
     assert sorted(p for p in tmp_path.rglob("*")) == before  # nothing written, no lock file made
+    assert main([*cli, *where]) == 2  # a table is run one at a time
+    assert "tables tm, t: one at a time (several only with --status)" in capsys.readouterr().err
+    assert sorted(p for p in tmp_path.rglob("*")) == before
     with run_lock(tmp_path / "runs", f"{training.name}-{training.hash}", wait=False) as held:
         assert held
 

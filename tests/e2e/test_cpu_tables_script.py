@@ -20,13 +20,19 @@ ROOT = Path(__file__).resolve().parents[2]
 STAND_IN = r"""#!/usr/bin/env bash
 # logs "<start|end> <pid> <args>"; with STUB_VIEW_RUN=1 the first worker to take the view table's run
 # "trains" (sleeps); one process generating a demo set sleeps too, data_scaling's STUB_DS_DEMOS seconds
-# "--status" answers "N of 2 evaluations recorded": 2 for the tables in STUB_RECORDED, else 0
+# "--status" answers, under each table's heading, "N of 2 evaluations recorded": 2 for the tables in
+# STUB_RECORDED, else 0 (none for a table in STUB_UNTOLD)
 log="$STUB_LOG"
 echo "start $$ $*" >> "$log"
 if [[ " $* " == *" --status "* ]]; then
-  table=$2
-  if [[ " ${STUB_RECORDED:-} " == *" $table "* ]]; then echo "2 of 2 evaluations recorded; 1 runs"
-  else echo "0 of 2 evaluations recorded; 1 runs"; fi
+  for table in "${@:2}"; do
+    [[ $table == --* ]] && break
+    [[ " ${STUB_UNTOLD:-} " == *" $table "* ]] && continue
+    echo "# $table at scale cpu: status"; echo; echo "| row | seed |"; echo
+    if [[ " ${STUB_RECORDED:-} " == *" $table "* ]]; then echo "2 of 2 evaluations recorded; 1 runs"
+    else echo "0 of 2 evaluations recorded; 1 runs"; fi
+    echo
+  done
 fi
 if [[ ${STUB_VIEW_RUN:-1} == 1 && " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] \
     && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
@@ -125,9 +131,10 @@ def test_empty_once_tables_are_skipped_and_status_only_reads(tmp_path):
     assert {a.split()[1] for e, _, a in calls if e == "start"} == {"ablation"}
 
     calls = [a for e, _, a in _campaign(tmp_path / "b", "--status", TABLES="ablation noise", SEEDS="0 1") if e == "start"]
-    assert [a.split()[1] for a in calls] == ["ablation", "noise", "backbone", "view", "sgm_expert", "data_scaling", "fewshot"]
+    assert [a.split(" --")[0] for a in calls] == ["reproduce ablation noise",  # one process per seed range
+                                                  "reproduce backbone view sgm_expert data_scaling fewshot"]
     assert all("--status" in a for a in calls)  # nothing generated or trained
-    assert all("--seeds 0 1" in a for a in calls[:2]) and all(a.endswith("--seeds 0") for a in calls[2:])
+    assert calls[0].endswith("--seeds 0 1") and calls[1].endswith("--seeds 0")
 
 
 @pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
@@ -145,3 +152,18 @@ def test_recorded_tables_are_skipped_and_the_one_left_gets_both_cores_for_its_de
     runs = [a for a in args if "--seeds 0 --worker" in a]
     assert len(runs) == 2  # the two workers
     assert args[-1].endswith("--seeds 0") and "--results" in args[-1]  # its table, from the records
+
+
+def test_the_records_are_asked_once_per_pass_and_a_table_left_untold_stops_the_campaign(tmp_path):
+    calls = _campaign(tmp_path / "a", TABLES="ablation noise", SEEDS="0",
+                      STUB_RECORDED="ablation noise backbone view sgm_expert data_scaling fewshot")  # fmt: skip
+    log = [line.split(" ", 2) for line in (tmp_path / "a" / "calls.log").read_text().splitlines()]
+    asked = [a.split(" --")[0] for e, _, a in log if e == "start" and " --status " in f" {a} "]
+    assert asked == ["reproduce ablation noise", "reproduce backbone view sgm_expert data_scaling fewshot"]
+    assert [a for _, _, a in calls if "--demos-only" not in a] == []  # every table recorded: nothing run
+
+    with pytest.raises(subprocess.CalledProcessError) as failed:
+        _campaign(tmp_path / "b", TABLES="ablation noise", SEEDS="0", STUB_UNTOLD="noise")
+    assert "no status of noise" in failed.value.stderr.decode()
+    log = (tmp_path / "b" / "calls.log").read_text()
+    assert " --worker " not in log  # no run started on a status it could not read

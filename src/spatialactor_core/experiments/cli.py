@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from ..cli_args import catalog_from_args
+from ..errors import ConfigError
 from ..hookspecs import hookimpl
 from .jobs import parse_shard
 from .tables import reproduce_table
@@ -19,13 +20,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..outdirs import check_output_dir
     from ..tracking import check_tracking_uri
 
+    tables = args.table
     if args.status:  # reads the records and the runs directory only
         from .status import format_status, table_status
 
-        states = table_status(catalog_from_args(args), args.table, args.scale, seeds=args.seeds, records=args.records,
-                              runs_dir=args.runs)  # fmt: skip
-        print(format_status(args.table, args.scale, states), end="")
+        catalog = catalog_from_args(args)  # one process for several tables: a campaign asks about all at once
+        texts = [format_status(table, args.scale, table_status(catalog, table, args.scale, seeds=args.seeds,
+                                                               records=args.records, runs_dir=args.runs))
+                 for table in tables]  # fmt: skip
+        print("\n".join(texts), end="")
         return 0
+    if len(tables) > 1:
+        raise ConfigError(f"reproduce: tables {', '.join(tables)}: one at a time (several only with --status)")
+    (table,) = tables
     shard = parse_shard(args.shard)
     for flag, path in (("--data-root", args.data_root), ("--runs", args.runs), ("--results", args.results),
                        ("--records", args.records)):
@@ -43,16 +50,16 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         torch.set_num_threads(torch_threads)
         print(f"shard {shard[0]}/{shard[1]}: {torch_threads} torch thread(s) (set OMP_NUM_THREADS to choose)")
     path = reproduce_table(
-        catalog_from_args(args), args.table, args.scale, data_root=args.data_root, runs_dir=args.runs,
+        catalog_from_args(args), table, args.scale, data_root=args.data_root, runs_dir=args.runs,
         results_dir=args.results, workers=args.workers, tracking_uri=args.tracking_uri, shard=shard,
         seeds=args.seeds, records=args.records, demos_only=args.demos_only, worker=args.worker,
     )  # fmt: skip
     if args.demos_only:
-        print(f"the demos of {args.table} at scale {args.scale} are in {args.data_root}")
+        print(f"the demos of {table} at scale {args.scale} are in {args.data_root}")
     elif args.worker:
-        print(f"worker of {args.table} done (jobs held by other workers left to them); run without --worker to write the table")
+        print(f"worker of {table} done (jobs held by other workers left to them); run without --worker to write the table")
     elif path is None:
-        print(f"shard {shard[0]}/{shard[1]} of {args.table} done; run without --shard to write the table")
+        print(f"shard {shard[0]}/{shard[1]} of {table} done; run without --shard to write the table")
     else:
         print(path.read_text())
     return 0
@@ -61,7 +68,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 @hookimpl
 def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("reproduce", help="Run every row of a paper table; write benchmarks/results/<table>.{json,md,png}.")
-    p.add_argument("table", help="Table name from registry.yaml's `tables` (e.g. ablation, noise).")
+    p.add_argument("table", nargs="+", metavar="TABLE",
+                   help="Table name from registry.yaml's `tables` (e.g. ablation, noise); several with --status.")
     p.add_argument("--scale", default="smoke", help="smoke, cpu or paper (registry.yaml's `scales`).")
     p.add_argument("--data-root", type=Path, default=Path("data"), help="Where demonstration sets are generated.")
     p.add_argument("--runs", type=Path, default=Path("runs"), help="Runs directory (checkpoints, mlflow.db).")
@@ -82,6 +90,6 @@ def spatialactor_add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="Generate (or complete) the table's demo sets, training and held-out, and stop: before "
                         "shards start, so that two processes never write one demo set.")
     p.add_argument("--status", action="store_true",
-                   help="Say what is recorded (--records), in training here (--runs) and left of the table, and stop: "
-                        "generates, trains and locks nothing.")
+                   help="Say what is recorded (--records), in training here (--runs) and left of each table given, and "
+                        "stop: generates, trains and locks nothing.")
     p.set_defaults(func=cmd_reproduce)
