@@ -502,12 +502,47 @@ def test_a_value_of_one_training_seed_is_shown_without_a_spread():
     assert "45.0 ± 5.0" in format_rows([two], ("heavy",)) and "40.0 ± 10.0" in format_rows([unseeded], ("heavy",))
 
 
+def _checkpoint(run_dir: Path, step: int) -> None:
+    """A complete training checkpoint of ``run_dir`` at ``step``, as the trainer writes it."""
+    from spatialactor_core.checkpoints.training import CONFIG_FILE, LATEST_FILE, OPTIMIZER_FILE, STATE_FILE, WEIGHTS_FILE
+
+    name = f"step-{step:07d}"
+    (run_dir / "checkpoints" / name).mkdir(parents=True)
+    for file in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE):
+        (run_dir / "checkpoints" / name / file).write_text("{}")
+    (run_dir / "checkpoints" / LATEST_FILE).write_text(name)
+
+
+def test_status_of_a_fine_tuned_row_says_how_far_its_pre_training_is(table_catalog, tmp_path):
+    from spatialactor_core.experiments import format_status, table_status
+
+    (job,) = plan_jobs(table_catalog, "ft", "unseeded")[0]
+    # the pre-training run as training resolves it: the scale's and table's sets, not the row's
+    upstream = table_catalog.resolve("base-row", preset="small", sets=job.resolved.init_sets)
+    (state,) = table_status(table_catalog, "ft", "unseeded", runs_dir=tmp_path / "runs")
+    assert state.init_run == f"{upstream.name}-{upstream.hash}" and state.state == "to train, after its pre-training"
+
+    _checkpoint(tmp_path / "runs" / f"{upstream.name}-{upstream.hash}-d0123abcd", 4)
+    (state,) = table_status(table_catalog, "ft", "unseeded", runs_dir=tmp_path / "runs")
+    steps = upstream.config.train.steps
+    assert state.state == f"to train; pre-training at step 4 of {steps}"
+    assert "1 of their pre-training runs part-trained here (at steps 4)" in format_status("ft", "unseeded", [state])
+
+    _checkpoint(tmp_path / "runs" / f"{upstream.name}-{upstream.hash}-d0123abcd", steps)
+    (state,) = table_status(table_catalog, "ft", "unseeded", runs_dir=tmp_path / "runs")
+    assert state.state == "to train (pre-trained)" and "pre-training runs" not in format_status("ft", "unseeded", [state])
+    _checkpoint(tmp_path / "runs" / f"{job.resolved.name}-{job.resolved.hash}-d0123abcd", 2)  # the row itself
+    (state,) = table_status(table_catalog, "ft", "unseeded", runs_dir=tmp_path / "runs")
+    assert state.state == f"at step 2 of {job.resolved.config.train.steps}"
+    (bare,) = table_status(table_catalog, "t", "unseeded")[:1]  # a row trained from scratch
+    assert bare.init_run is None and bare.state == "to train"
+
+
 def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lock(table_catalog, tmp_path, monkeypatch, capsys):
     """`reproduce --status` reads the records (on any training demos) and the runs directory's
     checkpoints: one evaluation recorded, one run part-trained, the rest to train; nothing is
     written and no lock is taken. Without the pretrained weights the records were made with, no
     record can match: every evaluation says so instead of showing "to train"."""
-    from spatialactor_core.checkpoints.training import CONFIG_FILE, LATEST_FILE, OPTIMIZER_FILE, STATE_FILE, WEIGHTS_FILE
     from spatialactor_core.experiments import format_status, table_status
     from spatialactor_core.experiments.records import RunRecords, weights_digests
     from spatialactor_core.experiments.locks import run_lock
@@ -524,11 +559,7 @@ def test_status_says_what_is_recorded_in_training_and_left_without_touching_a_lo
     run = f"{done.name}-{done.hash}"
     book.save_eval(f"{run}-r0123abcd", jobs[0].noise, done.eval_hash, results, {"weights": weights, "train_seconds": 600.0})
     book.save_offline(f"{run}-r0123abcd", jobs[0].noise, "e" * 16, {"trans_cm": 2.25}, {"weights": weights})
-    ckpt = tmp_path / "runs" / f"{training.name}-{training.hash}-d89abcdef" / "checkpoints"
-    (ckpt / "step-0000005").mkdir(parents=True)
-    for name in (WEIGHTS_FILE, CONFIG_FILE, OPTIMIZER_FILE, STATE_FILE):
-        (ckpt / "step-0000005" / name).write_text("{}")
-    (ckpt / LATEST_FILE).write_text("step-0000005")
+    _checkpoint(tmp_path / "runs" / f"{training.name}-{training.hash}-d89abcdef", 5)
     before = sorted(p for p in tmp_path.rglob("*"))
 
     states = table_status(table_catalog, "tm", "seeded", seeds=[3], records=tmp_path / "records", runs_dir=tmp_path / "runs")

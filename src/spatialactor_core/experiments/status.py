@@ -5,8 +5,8 @@ records (committed), a run in training lives in this machine's runs directory. T
 both and nothing else: it generates no demos, trains nothing and takes no lock (probing a run's
 lock would hold it for an instant, long enough for a worker to skip that run).
 
-A row's pre-training run (``train.init_from: entry:NAME``, the few-shot table's) is not listed: it
-is trained with its row. Records are matched by entry, config hash, evaluation protocol, noise
+A row's pre-training run (``train.init_from: entry:NAME``, the few-shot table's) is trained with
+its row, so it has no line of its own: a row not yet trained says how far its pre-training is. Records are matched by entry, config hash, evaluation protocol, noise
 level and pretrained weights, and on any training demos (their recipe is only known where the demos
 are): a run recorded on other demos shows as recorded here, and ``reproduce`` itself says so and
 trains it again.
@@ -18,10 +18,12 @@ import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ..catalog import Catalog
 from ..checkpoints import latest_checkpoint
 from ..errors import WeightsError
+from ..resolve import Resolved
 from .jobs import plan_jobs
 from .records import RunRecords, weights_digests
 
@@ -44,6 +46,9 @@ class EvalStatus:
     step: int | None = None  # the newest checkpoint in the runs directory, if any
     train_seconds: float | None = None  # recorded training cost (records made since it is kept)
     weights_missing: str | None = None  # why its pretrained weights were not found: no record can match
+    init_run: str | None = None  # the run it fine-tunes (``train.init_from: entry:NAME``), trained first
+    init_step: int | None = None  # that run's newest checkpoint in the runs directory, if any
+    init_steps: int | None = None  # the steps that run trains
 
     @property
     def state(self) -> str:
@@ -51,6 +56,12 @@ class EvalStatus:
             return "pretrained weights not found"
         if self.recorded:
             return "recorded"
+        if self.step is None and self.init_run is not None:
+            if self.init_step is None:
+                return "to train, after its pre-training"
+            if self.init_step < (self.init_steps or 0):
+                return f"to train; pre-training at step {self.init_step} of {self.init_steps}"
+            return "to train (pre-trained)"
         if self.step is None:
             return "to train"
         if self.step >= self.steps:
@@ -92,6 +103,7 @@ def table_status(
         except WeightsError as e:
             weights, missing = {}, str(e)
         step = _checkpoint_step(runs_dir, run)
+        init = _init_run(catalog, resolved, runs_dir)
         for noise in (job.noise,) if job.noise is not None else spec.eval_noise:
             found, offline = (None, None)
             if book is not None and missing is None:
@@ -103,9 +115,21 @@ def table_status(
                 success=summary.get("mean"), episodes=summary.get("episodes"),
                 trans_cm=None if offline is None else offline.get("trans_cm"), step=step,
                 train_seconds=cost or None,  # 0: a run that was only evaluated here
-                weights_missing=missing,
+                weights_missing=missing, **init,
             ))  # fmt: skip
     return out
+
+
+def _init_run(catalog: Catalog, resolved: Resolved, runs_dir: Path | None) -> dict[str, Any]:
+    """The pre-training run ``resolved`` starts from (``train.init_from: entry:NAME``, resolved as
+    training resolves it) and its newest checkpoint here; nothing for a row trained from scratch."""
+    ref = resolved.config.train.init_from
+    if ref is None or not ref.startswith("entry:"):
+        return {}
+    sets = resolved.sets if resolved.init_sets is None else resolved.init_sets
+    upstream = catalog.resolve(ref.removeprefix("entry:"), preset=resolved.preset, sets=sets)
+    run = f"{upstream.name}-{upstream.hash}"
+    return {"init_run": run, "init_step": _checkpoint_step(runs_dir, run), "init_steps": upstream.config.train.steps}
 
 
 def format_status(table: str, scale: str, states: Sequence[EvalStatus]) -> str:
@@ -126,10 +150,14 @@ def format_status(table: str, scale: str, states: Sequence[EvalStatus]) -> str:
     open_runs = {r: ss for r, ss in runs.items() if r not in unknown and not all(s.recorded for s in ss)}
     to_train = [r for r, ss in open_runs.items() if ss[0].step is None]
     resumable = {r: ss[0].step for r, ss in open_runs.items() if ss[0].step is not None and ss[0].step < ss[0].steps}
+    pretraining = {ss[0].init_run: ss[0].init_step for r, ss in open_runs.items()
+                   if ss[0].step is None and ss[0].init_step is not None and ss[0].init_step < (ss[0].init_steps or 0)}
     recorded = sum(s.recorded for s in states)
     lines += ["", f"{recorded} of {len(states)} evaluations recorded; {len(runs)} runs, of which "
               f"{len(to_train)} to train from the start and {len(resumable)} part-trained here"
               + (f" (newest checkpoints at steps {', '.join(str(v) for v in resumable.values())})" if resumable else "")
+              + (f"; {len(pretraining)} of their pre-training runs part-trained here (at steps "
+                 f"{', '.join(str(v) for v in pretraining.values())})" if pretraining else "")
               + (f"; {len(unknown)} not known, their pretrained weights not being found" if unknown else "")
               + "."]  # fmt: skip
     for why in dict.fromkeys(s.weights_missing for s in states if s.weights_missing):
