@@ -182,6 +182,16 @@ class Catalog:
             ablate=ablate, preset=preset, sets=sets, unknown_preset_kinds="error" if all_loaded else "warn",
         )  # fmt: skip
 
+    def resolve_init(self, resolved: Resolved) -> Resolved | None:
+        """The run ``resolved`` fine-tunes when its ``train.init_from`` is ``entry:NAME``: NAME at
+        the same preset and sets (``resolved.init_sets`` where a table gave the row sets of its own);
+        None for a path or no ``init_from``."""
+        ref = resolved.config.train.init_from
+        if ref is None or not ref.startswith("entry:"):
+            return None
+        sets = resolved.sets if resolved.init_sets is None else resolved.init_sets
+        return self.resolve(ref.removeprefix("entry:"), preset=resolved.preset, sets=sets)
+
     def config(self, name: str, **kwargs: Any) -> ExperimentConfig:
         """The resolved, validated config of registry entry ``name`` (see :meth:`resolve`)."""
         return self.resolve(name, **kwargs).config

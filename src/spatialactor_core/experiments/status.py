@@ -6,10 +6,10 @@ both and nothing else: it generates no demos, trains nothing and takes no lock (
 lock would hold it for an instant, long enough for a worker to skip that run).
 
 A row's pre-training run (``train.init_from: entry:NAME``, the few-shot table's) is trained with
-its row, so it has no line of its own: a row not yet trained says how far its pre-training is. Records are matched by entry, config hash, evaluation protocol, noise
-level and pretrained weights, and on any training demos (their recipe is only known where the demos
-are): a run recorded on other demos shows as recorded here, and ``reproduce`` itself says so and
-trains it again.
+its row, so it has no line of its own: a row not yet trained says how far its pre-training is.
+Records are matched by entry, config hash, evaluation protocol, noise level and pretrained weights,
+and on any training demos (their recipe is only known where the demos are): a run recorded on other
+demos shows as recorded here, and ``reproduce`` itself says so and trains it again.
 """
 
 from __future__ import annotations
@@ -123,11 +123,9 @@ def table_status(
 def _init_run(catalog: Catalog, resolved: Resolved, runs_dir: Path | None) -> dict[str, Any]:
     """The pre-training run ``resolved`` starts from (``train.init_from: entry:NAME``, resolved as
     training resolves it) and its newest checkpoint here; nothing for a row trained from scratch."""
-    ref = resolved.config.train.init_from
-    if ref is None or not ref.startswith("entry:"):
+    upstream = catalog.resolve_init(resolved)
+    if upstream is None:
         return {}
-    sets = resolved.sets if resolved.init_sets is None else resolved.init_sets
-    upstream = catalog.resolve(ref.removeprefix("entry:"), preset=resolved.preset, sets=sets)
     run = f"{upstream.name}-{upstream.hash}"
     return {"init_run": run, "init_step": _checkpoint_step(runs_dir, run), "init_steps": upstream.config.train.steps}
 

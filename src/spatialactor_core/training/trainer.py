@@ -327,8 +327,8 @@ def _init_checkpoint(
     name = ref.removeprefix("entry:")
     if name in chain:
         raise ConfigError(f"{resolved.name}: train.init_from cycle: {' -> '.join((*chain, name))}")
-    sets = resolved.sets if resolved.init_sets is None else resolved.init_sets
-    upstream = catalog.resolve(name, preset=resolved.preset, sets=sets)
+    upstream = catalog.resolve_init(resolved)
+    assert upstream is not None
     return train(catalog, upstream, data_dir=data_dir, runs_dir=runs_dir, resume=True, _init_chain=chain, **kwargs).checkpoint
 
 
