@@ -126,6 +126,18 @@ def test_once_runs_that_end_at_once_leave_the_two_workers_one_demo_set_each(tmp_
     assert min(fewshot_runs) < data_scaling[1]  # trained while data_scaling's demos are still being generated
 
 
+def test_each_worker_takes_the_clean_runs_noise_levels_before_the_ablation(tmp_path):
+    # noise_clean_trained's runs are the ablation's clean ones: a worker that trains one evaluates it
+    # under noise at once, before a machine's stop can take its checkpoint between the two tables
+    calls = _campaign(tmp_path, SEEDS="0", ONCE_TABLES="", ONCE_TABLES_OWN_DEMOS="")
+    workers = [a.split()[1] for e, _, a in calls if e == "start" and "--seeds 0 --worker" in a]
+    assert workers[:2] == ["noise_clean_trained"] * 2
+    assert sorted(set(workers)) == ["ablation", "noise", "noise_clean_trained", "views"]
+    ablation = [s for s, _ in _span(calls, "reproduce ablation --scale cpu --data-root data --runs") if "--worker" in calls[s][2]]
+    noise_clean = _span(calls, "reproduce noise_clean_trained --scale cpu --data-root data --runs")
+    assert len(ablation) == 2 and min(ablation) > min(end for _, end in noise_clean)
+
+
 def test_empty_once_tables_are_skipped_and_status_only_reads(tmp_path):
     calls = _campaign(tmp_path / "a", TABLES="ablation", SEEDS="0", ONCE_TABLES="", ONCE_TABLES_OWN_DEMOS="")
     assert {a.split()[1] for e, _, a in calls if e == "start"} == {"ablation"}
