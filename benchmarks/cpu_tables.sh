@@ -47,12 +47,12 @@ RESULTS=${RESULTS:-benchmarks/results}
 RECORDS=${RECORDS:-$RESULTS/runs/cpu}
 # noise_clean_trained first: its two runs per seed are the ablation table's clean rvt2-baseline and
 # spatialactor runs, and a worker evaluates a run under the noise levels of the table it took it
-# from, so that run is evaluated under the three noise levels as soon as it is trained and the
-# ablation table's worker then adds its clean evaluation from the same checkpoint. After the
-# ablation, a machine's stop (which takes the checkpoints with it) between the two tables left a
-# run recorded clean whose noise evaluations needed it trained again. views before noise: the views table says whether the cpu-scale tables
-# should look through the cameras or RVT-2's virtual views, so its first seed is wanted before more
-# seeds of the others
+# from, so each is evaluated under the three noise levels as soon as it is trained (the ablation's
+# worker then adds the clean evaluation from the same checkpoint). Run after the ablation, a
+# machine that stopped between the two tables took the checkpoints of runs recorded clean, and
+# their noise evaluations needed them trained again. views before noise: the views table says
+# whether the cpu-scale tables should look through the cameras or RVT-2's virtual views, so its
+# first seed is wanted before more seeds of the others
 TABLES=${TABLES:-noise_clean_trained ablation views noise}
 SEEDS=${SEEDS:-0 1 2}  # the scale's training seeds
 # the paper's other tables, run once after the first seed (run_once_tables, below); set empty
