@@ -273,8 +273,12 @@ def test_claims_are_judged_against_the_seed_spread(a, b, verdict):
     assert judged["verdict"] == verdict
     assert judged["offline_verdict"] == "reproduces" and judged["trans_cm"] == [10.0, 20.0]
     one = judge_claim(claim, [_row("a", a, (10.0, 0.0)), _row("b", b, (20.0, 0.0))], training_seeds=1)
-    assert one["verdict"] == one["offline_verdict"] == "untested (one training seed)"  # no spread to judge by
+    assert one["verdict"] == one["offline_verdict"] == "untested (1 training seed; 3 needed)"  # no spread to judge by
     assert one["success"] == [a[0], b[0]]  # the numbers stay
+    two = judge_claim(claim, [_row("a", a, (10.0, 0.5)), _row("b", b, (20.0, 0.5))], training_seeds=2)
+    assert two["verdict"] == two["offline_verdict"] == "untested (2 training seeds; 3 needed)"  # half a difference
+    three = judge_claim(claim, [_row("a", a, (10.0, 1.0)), _row("b", b, (20.0, 1.0))], training_seeds=3)
+    assert three["verdict"] == verdict and three["offline_verdict"] == "reproduces"
 
 
 def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp_path):

@@ -9,7 +9,11 @@ from ..config.registry_specs import ClaimSpec
 from ..errors import ConfigError
 from .rows import RowResult
 
-__all__ = ["format_claims", "judge_claim"]
+__all__ = ["MIN_TRAINING_SEEDS", "format_claims", "judge_claim"]
+
+#: Training seeds a verdict needs: the paper's three. With two, the ddof-0 spread is half their
+#: difference, so a gap of one seed's noise already reads as a verdict.
+MIN_TRAINING_SEEDS = 3
 
 
 def judge_claim(
@@ -26,7 +30,8 @@ def judge_claim(
     errors, when measured, are judged the same way (lower is better) as supporting evidence. When
     neither row beats ``reference_cm`` (the task-mean predictor's error) both verdicts are
     untested: models that have not learned to localise say nothing about the paper's claim. So
-    are both when the rows come from ``training_seeds == 1``: one seed has no spread to judge by.
+    are both when the rows come from fewer than :data:`MIN_TRAINING_SEEDS` training seeds: one seed
+    has no spread to judge by, and two give a spread of half their difference.
 
     Raises:
         ConfigError: the claim names a row the table does not have.
@@ -57,10 +62,11 @@ def judge_claim(
             out["verdict"] = "untested (held-out error worse than the task-mean reference)"
         else:
             out["offline_verdict"] = verdict(tb - ta, math.hypot(tsa, tsb))
-    if training_seeds == 1:
-        out["verdict"] = "untested (one training seed)"
+    if training_seeds is not None and training_seeds < MIN_TRAINING_SEEDS:
+        few = f"untested ({training_seeds} training seed{'s' * (training_seeds > 1)}; {MIN_TRAINING_SEEDS} needed)"
+        out["verdict"] = few
         if "offline_verdict" in out:
-            out["offline_verdict"] = "untested (one training seed)"
+            out["offline_verdict"] = few
     return out
 
 

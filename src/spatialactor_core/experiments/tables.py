@@ -13,7 +13,7 @@ from typing import Any
 from ..atomic import atomic_write_text
 from ..catalog import Catalog, Resolved
 from ..errors import ConfigError
-from .claims import format_claims, judge_claim
+from .claims import MIN_TRAINING_SEEDS, format_claims, judge_claim
 from .jobs import plan_jobs
 from .locks import run_lock
 from .records import RunRecords
@@ -155,7 +155,7 @@ def reproduce_table(
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
                "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
-               "both rows 0 %. The translation-error verdict asks the same of the held-out keyframe errors "
+               f"both rows 0 %, or fewer than {MIN_TRAINING_SEEDS} training seeds. The translation-error verdict asks the same of the held-out keyframe errors "
                "(lower is better), and is untested when neither row beats the task-mean reference.", "",
                format_claims(judged), ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
