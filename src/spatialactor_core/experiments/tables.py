@@ -155,8 +155,9 @@ def reproduce_table(
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
                "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
-               f"both rows 0 %, or fewer than {MIN_TRAINING_SEEDS} training seeds. The translation-error verdict asks the same of the held-out keyframe errors "
-               "(lower is better), and is untested when neither row beats the task-mean reference.", "",
+               f"both rows 0 %, or fewer than {MIN_TRAINING_SEEDS} training seeds. The translation-error verdict asks "
+               "the same of the held-out keyframe errors (lower is better), and is untested when neither row beats "
+               "the task-mean reference.", "",
                format_claims(judged), ""]  # fmt: skip
     atomic_write_text(results_dir / f"{table}.json", json.dumps(payload, indent=2, sort_keys=True, default=str))
     atomic_write_text(results_dir / f"{table}.md", "\n".join(md))
