@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The cpu-scale tables (benchmarks/results/{ablation,noise_clean_trained,noise,views}.{json,md,png}), end to end on a
-# 2-core machine: the offline depth expert, the demos, then, one training seed at a time, every
-# table's runs of that seed split over two single-threaded workers (each takes the next run no
-# other holds: `reproduce --worker`; logs in RUNS/logs/seed<S>-worker<W>.log) and every table written from
-# the seeds done so far (`spatialactor reproduce TABLE --scale cpu --seeds ...`, which re-uses the
-# finished runs and evaluations; "interim" until the last seed). After the first seed come the
-# paper's other tables (backbone, view, data_scaling, fewshot, sgm_expert) from training seed 0
-# alone, so that every ablation has run once before any is replicated. Every step resumes: re-run after a
+# 2-core machine: the offline depth expert, the demos, then every table's runs of the first training
+# seed split over two single-threaded workers (each takes the next run no other holds: `reproduce
+# --worker`; logs in RUNS/logs/seed<S>-worker<W>.log) and every table written from it (`spatialactor
+# reproduce TABLE --scale cpu --seeds ...`, which re-uses the finished runs and evaluations; "interim"
+# until the last seed). After the first seed come the paper's other tables (backbone, view,
+# data_scaling, fewshot, sgm_expert) from training seed 0 alone, so that every ablation has run once
+# before any is replicated; then the other seeds in one pass of two workers, each going on to the
+# next seed's runs when it finds none of its seed left (logs RUNS/logs/seed1-2-worker<W>.log),
+# and every table written after each seed from the seeds done so far. Every step resumes: re-run after a
 # kill (a run loses at most the steps since its last checkpoint, train.checkpoint_every). A seed of all
 # tables is about 20 runs and 26 evaluations of 30 episodes: at ~25 min per run (Intel Xeon) ~4 hours
 # on two cores; on an AMD EPYC (Zen 1) 30-75 min of training per run (1.7-3.3 s per step, the
@@ -214,9 +216,58 @@ run_once_tables() {
   done
 }
 
+# every table written from the seeds "$@" (interim unless they end at the scale's last) by the first
+# worker to find all their evaluations recorded, once per pass ($MARKS: the pass's marks, one per last
+# seed written), under a lock: the worker that ends a seed's last run writes its tables
+write_tables_once() {
+  local table left
+  (
+    flock 9
+    [[ -e "$MARKS/${*: -1}" ]] && exit 0
+    left=$(pending "$*" $TABLES)
+    [[ -z "$left" ]] || exit 0  # a run of these seeds is still held by the other worker
+    for table in $TABLES; do
+      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
+        --seeds "$@"
+    done
+    touch "$MARKS/${*: -1}"
+  ) 9>"$MARKS/lock"
+}
+
+# the seeds after the first ("$@" is every seed) in one pass of two workers, each taking seed after
+# seed: a worker that finds no run of its seed left starts the next seed's while the other trains the
+# last (one pass per seed idled a core for up to a two-stage run, ~50 minutes, at every seed's end);
+# after each seed the tables, from every seed up to it (write_tables_once). A seed whose evaluations
+# are all recorded before the pass is neither run nor written again
+run_later_seeds() {
+  local all=("$@") open=() i w label pids=() any=""
+  for ((i = 1; i < ${#all[@]}; i++)); do
+    open[i]=$(pending "${all[i]}" $TABLES)
+    if [[ -z "${open[i]}" ]]; then echo "seed ${all[i]}: every evaluation recorded"; else any=1; fi
+  done
+  [[ -n "$any" ]] || return 0
+  label="seed$(IFS=-; echo "${all[*]:1}")"
+  MARKS=$(mktemp -d)
+  for w in 0 1; do
+    (
+      for ((i = 1; i < ${#all[@]}; i++)); do
+        [[ -n "${open[i]}" ]] || continue
+        for table in ${open[i]}; do
+          $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --seeds "${all[i]}" --worker \
+            --records "$RECORDS"
+        done
+        write_tables_once "${all[@]:0:i+1}"
+      done
+    ) >"$LOGS/$label-worker$w.log" 2>&1 &
+    pids+=($!)
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+  rm -rf "$MARKS"
+}
+
 # the first seed of every table, then every ablation of the paper once, then the other seeds: each
 # ablation is evaluated in simulation before any is replicated
 seeds=($SEEDS)
 run_seed "${seeds[0]}"
 run_once_tables
-for seed in "${seeds[@]:1}"; do run_seed "$seed"; done
+run_later_seeds "${seeds[@]}"

@@ -19,30 +19,47 @@ ROOT = Path(__file__).resolve().parents[2]
 
 STAND_IN = r"""#!/usr/bin/env bash
 # logs "<start|end> <pid> <args>"; with STUB_VIEW_RUN=1 the first worker to take the view table's run
-# "trains" (sleeps); one process generating a demo set sleeps too, data_scaling's STUB_DS_DEMOS seconds
-# "--status" answers, under each table's heading, "N of 2 evaluations recorded": 2 for the tables in
-# STUB_RECORDED, else 0 (none for a table in STUB_UNTOLD)
+# "trains" (sleeps), as does the first to take each "TABLE:SEED" of STUB_TRAIN; one process generating a
+# demo set sleeps too, data_scaling's STUB_DS_DEMOS seconds. "--status" answers, under each table's
+# heading, "N of 2 evaluations recorded": 2 for the tables in STUB_RECORDED and those whose every seed
+# asked two worker calls have ended (the two workers: the last to end held its last run), else 0 (none
+# for a table in STUB_UNTOLD)
 log="$STUB_LOG"
 echo "start $$ $*" >> "$log"
-if [[ " $* " == *" --status "* ]]; then
+args=" $* "
+seeds=$(sed -E 's/.* --seeds (([0-9]+ )+).*/\1/' <<<"$args")
+[[ $args == *" --seeds "* ]] || seeds=""
+if [[ $args == *" --status "* ]]; then
   for table in "${@:2}"; do
     [[ $table == --* ]] && break
     [[ " ${STUB_UNTOLD:-} " == *" $table "* ]] && continue
     echo "# $table at scale cpu: status"; echo; echo "| row | seed |"; echo
-    if [[ " ${STUB_RECORDED:-} " == *" $table "* ]]; then echo "2 of 2 evaluations recorded; 1 runs"
+    recorded=1
+    for seed in $seeds; do
+      [[ $(cat "$STUB_DIR/ended-$table-$seed" 2>/dev/null | wc -l) -ge 2 ]] || recorded=0
+    done
+    if [[ " ${STUB_RECORDED:-} " == *" $table "* || $recorded == 1 ]]; then echo "2 of 2 evaluations recorded; 1 runs"
     else echo "0 of 2 evaluations recorded; 1 runs"; fi
     echo
   done
 fi
-if [[ ${STUB_VIEW_RUN:-1} == 1 && " $* " == *" --worker "* && " $* " == *"reproduce view "* ]] \
+if [[ ${STUB_VIEW_RUN:-1} == 1 && $args == *" --worker "* && $args == *"reproduce view "* ]] \
     && mkdir "$STUB_DIR/view-run" 2>/dev/null; then
   echo "trains $$ view" >> "$log"
   sleep 3
 fi
-if [[ " $* " == *" --demos-only "* && " $* " == *" --workers 1 "* ]]; then
-  if [[ " $* " == *"reproduce data_scaling "* ]]; then sleep "${STUB_DS_DEMOS:-0.3}"; else sleep 0.3; fi
+for run in ${STUB_TRAIN:-}; do
+  if [[ $args == *" --worker "* && $args == *"reproduce ${run%:*} "* && " $seeds " == *" ${run#*:} "* ]] \
+      && mkdir "$STUB_DIR/run-${run/:/-}" 2>/dev/null; then
+    echo "trains $$ $run" >> "$log"
+    sleep 3
+  fi
+done
+if [[ $args == *" --demos-only "* && $args == *" --workers 1 "* ]]; then
+  if [[ $args == *"reproduce data_scaling "* ]]; then sleep "${STUB_DS_DEMOS:-0.3}"; else sleep 0.3; fi
 fi
 echo "end $$ $*" >> "$log"
+if [[ $args == *" --worker "* ]]; then echo "$$" >> "$STUB_DIR/ended-$2-${seeds// /}"; fi
 """
 
 
@@ -124,6 +141,22 @@ def test_once_runs_that_end_at_once_leave_the_two_workers_one_demo_set_each(tmp_
     assert calls[fewshot[0][0]][1] != calls[data_scaling[0]][1]
     fewshot_runs = [s for s, _ in _span(calls, "reproduce fewshot --scale cpu --data-root data --runs") if "--worker" in calls[s][2]]
     assert min(fewshot_runs) < data_scaling[1]  # trained while data_scaling's demos are still being generated
+
+
+@pytest.mark.skipif(shutil.which("flock") is None, reason="needs util-linux flock")
+def test_a_worker_out_of_a_seeds_runs_goes_on_to_the_next_and_each_seed_is_written_once_complete(tmp_path):
+    # seed 1's run trains (sleeps) in one worker: the other starts seed 2 instead of waiting for it
+    calls = _campaign(tmp_path, TABLES="ablation", SEEDS="0 1 2", ONCE_TABLES="", ONCE_TABLES_OWN_DEMOS="",
+                      STUB_TRAIN="ablation:1")  # fmt: skip
+    (trainer,) = [pid for event, pid, _ in calls if event == "trains"]
+    (seed1_run,) = [(s, e) for s, e in _span(calls, "--seeds 1 --worker") if calls[s][1] == trainer]
+    seed2_runs = _span(calls, "--seeds 2 --worker")
+    assert len(seed2_runs) == 2 and min(s for s, _ in seed2_runs) < seed1_run[1]  # no core idle at the seed's end
+    writes = [(i, a) for i, (event, _, a) in enumerate(calls) if event == "start" and "--results" in a]
+    assert [a.split("--seeds ")[-1] for _, a in writes] == ["0", "0 1", "0 1 2"]  # each seed once, in order
+    assert writes[1][0] > seed1_run[1]  # seeds 0 and 1 written once seed 1's last run ended
+    assert writes[2][0] > max(e for _, e in seed2_runs)
+    assert len({pid for pid in (calls[s][1] for s, _ in seed2_runs)}) == 2
 
 
 def test_each_worker_takes_the_clean_runs_noise_levels_before_the_ablation(tmp_path):
