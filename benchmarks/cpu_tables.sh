@@ -262,6 +262,14 @@ run_later_seeds() {
     pids+=($!)
   done
   for pid in "${pids[@]}"; do wait "$pid"; done
+  # an evaluation neither worker recorded (its run held by a process elsewhere on the runs directory):
+  # the tables from the table-writing call, which waits for such a run or trains what is missing
+  if [[ ! -e "$MARKS/${all[-1]}" ]]; then
+    for table in $TABLES; do
+      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
+        --seeds "${all[@]}"
+    done
+  fi
   rm -rf "$MARKS"
 }
 

@@ -59,7 +59,9 @@ if [[ $args == *" --demos-only "* && $args == *" --workers 1 "* ]]; then
   if [[ $args == *"reproduce data_scaling "* ]]; then sleep "${STUB_DS_DEMOS:-0.3}"; else sleep 0.3; fi
 fi
 echo "end $$ $*" >> "$log"
-if [[ $args == *" --worker "* ]]; then echo "$$" >> "$STUB_DIR/ended-$2-${seeds// /}"; fi
+if [[ $args == *" --worker "* && " ${STUB_HELD_ELSEWHERE:-} " != *" $2:${seeds// /} "* ]]; then
+  echo "$$" >> "$STUB_DIR/ended-$2-${seeds// /}"
+fi
 """
 
 
@@ -157,6 +159,14 @@ def test_a_worker_out_of_a_seeds_runs_goes_on_to_the_next_and_each_seed_is_writt
     assert writes[1][0] > seed1_run[1]  # seeds 0 and 1 written once seed 1's last run ended
     assert writes[2][0] > max(e for _, e in seed2_runs)
     assert len({pid for pid in (calls[s][1] for s, _ in seed2_runs)}) == 2
+
+    # a seed-2 run held by a process elsewhere (no worker here records it): the workers write no
+    # table of seed 2, and the table-writing call after them does, from every seed
+    calls = _campaign(tmp_path / "elsewhere", TABLES="ablation", SEEDS="0 1 2", ONCE_TABLES="",
+                      ONCE_TABLES_OWN_DEMOS="", STUB_HELD_ELSEWHERE="ablation:2")  # fmt: skip
+    writes = [(i, a) for i, (event, _, a) in enumerate(calls) if event == "start" and "--results" in a]
+    assert [a.split("--seeds ")[-1] for _, a in writes] == ["0", "0 1", "0 1 2"]
+    assert writes[-1][0] > max(e for _, e in _span(calls, "--seeds 2 --worker"))
 
 
 def test_each_worker_takes_the_clean_runs_noise_levels_before_the_ablation(tmp_path):
