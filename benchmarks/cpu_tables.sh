@@ -128,19 +128,24 @@ pending() {
   ' <<<"$answer"
 }
 
-# one training seed of TABLES, then every table written from the seeds done so far (interim until
-# the last seed); nothing where every evaluation of that seed is recorded
-done_seeds=()
+# the tables "$1" written from the seeds "${@:2}" (re-using their recorded runs and evaluations;
+# interim unless the seeds end at the scale's last)
+write_tables() {
+  local table
+  for table in $1; do
+    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
+      --seeds "${@:2}"
+  done
+}
+
+# the first training seed of TABLES, then every table written from it (interim); nothing where every
+# evaluation of that seed is recorded
 run_seed() {
-  local table open
-  done_seeds+=("$1")
+  local open
   open=$(pending "$1" $TABLES)
   if [[ -z "$open" ]]; then echo "seed $1: every evaluation recorded"; return 0; fi
   run_workers "seed$1" "$1" $open
-  for table in $TABLES; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
-      --seeds "${done_seeds[@]}"
-  done
+  write_tables "$TABLES" "$1"
 }
 
 # the paper's other tables once, training seed 0 (interim tables: one seed, no verdicts), so
@@ -211,25 +216,20 @@ run_once_tables() {
   if [[ -n "${once// }" ]]; then ONCE_TABLES_OWN_DEMOS=$own THEN=own_demos_then_runs run_workers once 0 $once; fi
   ONCE_TABLES_OWN_DEMOS=$own own_demos 2  # every demo set complete before the workers start
   if [[ -n "${own// }" ]]; then run_workers once-own-demos 0 $own; fi
-  for table in $once $own; do
-    $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" --seeds 0
-  done
+  write_tables "$once $own" 0
 }
 
 # every table written from the seeds "$@" (interim unless they end at the scale's last) by the first
 # worker to find all their evaluations recorded, once per pass ($MARKS: the pass's marks, one per last
 # seed written), under a lock: the worker that ends a seed's last run writes its tables
 write_tables_once() {
-  local table left
+  local left
   (
     flock 9
     [[ -e "$MARKS/${*: -1}" ]] && exit 0
     left=$(pending "$*" $TABLES)
     [[ -z "$left" ]] || exit 0  # a run of these seeds is still held by the other worker
-    for table in $TABLES; do
-      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
-        --seeds "$@"
-    done
+    write_tables "$TABLES" "$@"
     touch "$MARKS/${*: -1}"
   ) 9>"$MARKS/lock"
 }
@@ -264,12 +264,7 @@ run_later_seeds() {
   for pid in "${pids[@]}"; do wait "$pid"; done
   # an evaluation neither worker recorded (its run held by a process elsewhere on the runs directory):
   # the tables from the table-writing call, which waits for such a run or trains what is missing
-  if [[ ! -e "$MARKS/${all[-1]}" ]]; then
-    for table in $TABLES; do
-      $SA reproduce "$table" --scale cpu --data-root "$DATA" --runs "$RUNS" --records "$RECORDS" --results "$RESULTS" \
-        --seeds "${all[@]}"
-    done
-  fi
+  if [[ ! -e "$MARKS/${all[-1]}" ]]; then write_tables "$TABLES" "${all[@]}"; fi
   rm -rf "$MARKS"
 }
 

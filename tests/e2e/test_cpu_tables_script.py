@@ -158,7 +158,7 @@ def test_a_worker_out_of_a_seeds_runs_goes_on_to_the_next_and_each_seed_is_writt
     assert [a.split("--seeds ")[-1] for _, a in writes] == ["0", "0 1", "0 1 2"]  # each seed once, in order
     assert writes[1][0] > seed1_run[1]  # seeds 0 and 1 written once seed 1's last run ended
     assert writes[2][0] > max(e for _, e in seed2_runs)
-    assert len({pid for pid in (calls[s][1] for s, _ in seed2_runs)}) == 2
+    assert len({calls[s][1] for s, _ in seed2_runs}) == 2  # one call of each worker
 
     # a seed-2 run held by a process elsewhere (no worker here records it): the workers write no
     # table of seed 2, and the table-writing call after them does, from every seed
