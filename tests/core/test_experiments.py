@@ -281,6 +281,26 @@ def test_claims_are_judged_against_the_seed_spread(a, b, verdict):
     assert three["verdict"] == verdict and three["offline_verdict"] == "reproduces"
 
 
+def test_a_row_spread_is_never_below_one_evaluation_sampling_error():
+    from spatialactor_core.experiments import judge_claim
+    from spatialactor_core.experiments.claims import episode_spread
+
+    claim = {"text": "a beats b", "better": "a", "than": "b", "noise": "heavy"}
+    # three seeds of 30 episodes each: a scores 50 % at every seed, b 47.8 % on average (43 of 90)
+    a = RowResult("a", "h", (), {"heavy": (0.5, 0.0)}, "runs/a", per_seed={"heavy": {0: 0.5, 1: 0.5, 2: 0.5}},
+                  episodes={"heavy": 90})  # fmt: skip
+    b = RowResult("b", "h", (), {"heavy": (0.478, 0.016)}, "runs/b", per_seed={"heavy": {0: 0.467, 1: 0.467, 2: 0.5}},
+                  episodes={"heavy": 90})  # fmt: skip
+    assert episode_spread(a, "heavy") == pytest.approx((0.25 / 30) ** 0.5)  # 30 episodes per seed, not 90
+    assert judge_claim(claim, [a, b], training_seeds=3)["verdict"] == "inconclusive"  # 2 episodes in 90
+    # without the episode counts only the seeds' spread is known: the same gap reads as a verdict
+    bare = [RowResult(r.name, "h", (), r.success, r.run_dir, per_seed=r.per_seed) for r in (a, b)]
+    assert judge_claim(claim, bare, training_seeds=3)["verdict"] == "reproduces"
+    # a gap beyond both evaluations' sampling error still reproduces
+    a.success["heavy"] = (0.8, 0.0)
+    assert judge_claim(claim, [a, b], training_seeds=3)["verdict"] == "reproduces"
+
+
 def test_claims_naming_other_rows_or_unevaluated_noise_fail_at_load(catalog, tmp_path):
     for claim, message in [("{text: x, better: nope, than: no-sgm}", "better='nope' is not a row"),
                            ("{text: x, better: base-row, than: no-sgm, noise: light}", "noise='light' is not evaluated"),

@@ -9,11 +9,24 @@ from ..config.registry_specs import ClaimSpec
 from ..errors import ConfigError
 from .rows import RowResult
 
-__all__ = ["MIN_TRAINING_SEEDS", "format_claims", "judge_claim"]
+__all__ = ["MIN_TRAINING_SEEDS", "episode_spread", "format_claims", "judge_claim"]
 
 #: Training seeds a verdict needs: the paper's three. With two, the ddof-0 spread is half their
 #: difference, so a gap of one seed's noise already reads as a verdict.
 MIN_TRAINING_SEEDS = 3
+
+
+def episode_spread(row: RowResult, noise: str) -> float:
+    """The binomial standard deviation sqrt(p (1 - p) / n) of one evaluation of ``row`` at ``noise``.
+
+    ``p`` is the row's mean success rate and ``n`` the episodes of one seed's evaluation (the
+    row's episodes over its seeds); 0 when the row does not say how many episodes it ran.
+    """
+    episodes = row.episodes.get(noise, 0)
+    if not episodes:
+        return 0.0
+    p, n = row.success[noise][0], episodes / max(1, len(row.per_seed.get(noise, {})))
+    return math.sqrt(p * (1 - p) / n)
 
 
 def judge_claim(
@@ -26,7 +39,9 @@ def judge_claim(
 
     Success rates decide: the claim reproduces when ``better`` beats ``than`` by more than the
     seeds' combined spread (sqrt(std_a^2 + std_b^2)), is contradicted when it loses by more, and
-    is inconclusive otherwise; when both rows score 0 % it is untested. The held-out translation
+    is inconclusive otherwise; when both rows score 0 % it is untested. A row's spread is at least
+    the sampling error of one seed's evaluation (:func:`episode_spread`): three seeds that happen to
+    score alike on 30 episodes each do not make the rate exact. The held-out translation
     errors, when measured, are judged the same way (lower is better) as supporting evidence. When
     neither row beats ``reference_cm`` (the task-mean predictor's error) both verdicts are
     untested: models that have not learned to localise say nothing about the paper's claim. So
@@ -51,6 +66,7 @@ def judge_claim(
         return "inconclusive"
 
     (ma, sa), (mb, sb) = a.success[noise], b.success[noise]
+    sa, sb = max(sa, episode_spread(a, noise)), max(sb, episode_spread(b, noise))
     out: dict[str, Any] = {**claim, "success": [ma, mb]}
     out["verdict"] = "untested (both 0 %)" if ma == mb == 0 else verdict(ma - mb, math.hypot(sa, sb))
     if noise in a.offline and noise in b.offline:

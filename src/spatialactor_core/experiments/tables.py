@@ -154,7 +154,8 @@ def reproduce_table(
         payload["claims"] = judged
         md += ["## The paper's claims at this scale", "",
                "Each claim compares two rows (ours: first vs second). *reproduces*: the first is ahead by more than "
-               "the seeds' combined spread; *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
+               "the seeds' combined spread, each row's at least the sampling error of one seed's evaluation "
+               "(sqrt(p (1 - p) / episodes)); *contradicted*: behind by more; *inconclusive*: within it; *untested*: "
                f"both rows 0 %, or fewer than {MIN_TRAINING_SEEDS} training seeds. The translation-error verdict asks "
                "the same of the held-out keyframe errors (lower is better), and is untested when neither row beats "
                "the task-mean reference.", "",
